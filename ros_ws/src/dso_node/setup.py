@@ -1,0 +1,22 @@
+"""ament_python package dso_node: Stage 2 grid: feeders, SimBench profiles, DistFlow SOCP with P/Q-LMPs, and the DSO node."""
+
+from setuptools import find_packages, setup
+
+PACKAGE = "dso_node"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="tsodso maintainers",
+    maintainer_email="maintainers@tsodso.org",
+    description="Stage 2 grid: feeders, SimBench profiles, DistFlow SOCP with P/Q-LMPs, and the DSO node.",
+    license="Apache-2.0",
+    entry_points={"console_scripts": ["dso_node = dso_node.node:main"]},
+)

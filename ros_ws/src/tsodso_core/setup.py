@@ -1,0 +1,22 @@
+"""ament_python package tsodso_core: Shared pure helpers of tsodso: scenario schema, run folders, EV fleet forecast."""
+
+from setuptools import find_packages, setup
+
+PACKAGE = "tsodso_core"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="tsodso maintainers",
+    maintainer_email="maintainers@tsodso.org",
+    description="Shared pure helpers of tsodso: scenario schema, run folders, EV fleet forecast.",
+    license="Apache-2.0",
+    entry_points={"console_scripts": []},
+)

@@ -1,0 +1,32 @@
+"""Which nodes a scenario starts, with which parameters: the graph plan behind ``scripts/launch.py``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from tsodso_core.launcher import NodeSpec
+
+
+def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> list[NodeSpec]:
+    """Return the scenario's nodes; every node reads the resolved ``config_path`` and ``run_dir``."""
+    common = {"use_sim_time": True, "scenario": str(config_path), "run_dir": str(run_dir)}
+    run = scenario["run"]
+    dso = NodeSpec(
+        name="dso_node",
+        module="dso_node.node",
+        parameters={
+            **common,
+            "feeder": scenario["dso"]["feeder"],
+            "day": scenario["day"].isoformat(),
+            "n_ticks": scenario["n_ticks"],
+            "pacing": run["pacing"],
+            "real_time_factor": run["real_time_factor"],
+            "dispatch_deadline_s": run["dispatch_deadline_s"],
+            "tso_wait_s": run["tso_wait_s"],
+            "expected_hosts": "",  # comma-separated EV host names (none yet)
+        },
+        required=True,
+        ends_run=True,
+    )
+    return [dso]

@@ -1,0 +1,18 @@
+# Stage 2: one EV host's dispatch for one tick (paper eqs. action, tran_meesc, tran_meesd).
+# Published on /ev/dispatch by every EV host before the DSO solves the tick.
+# Sign conventions: p_kw positive = charging (drawn from the grid); q_kvar positive = injecting
+# reactive power into the grid; fr_kw is the upward FR reserve R the EV holds this tick.
+
+std_msgs/Header header
+uint32 tick
+string host                            # node name of the EV host
+string policy_sha256                   # hash of the policy that produced these actions
+
+string[] ev_id
+uint32[] bus                           # IEEE bus of each EV's charging station
+bool[] connected
+float64[] p_kw
+float64[] q_kvar
+float64[] fr_kw
+float64[] fr_scheduled_kw              # R~ from the day-ahead schedule
+float64[] energy_kwh                   # energy at the start of the tick

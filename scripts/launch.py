@@ -1,0 +1,187 @@
+#!/usr/bin/env python3
+"""Launch a tsodso scenario: validate it, create the run folder, start every node, supervise.
+
+Each node runs as its own process with a generated parameters file and ``use_sim_time``; their
+log lines are prefixed with the node's name. Ctrl-C/SIGTERM shuts every node down (SIGINT, then
+SIGTERM, then SIGKILL). A required node that fails stops the run with a non-zero exit naming it.
+The last line printed is the run folder's path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shlex
+import signal
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_SCENARIO = REPO / "config" / "scenarios" / "default.yaml"
+PROGRESS = re.compile(r"\btick (\d+)/(\d+)\b")
+
+
+def _import_path() -> None:
+    """Without a sourced workspace, still find the pure packages (for --help and --dry-run)."""
+    for pkg in sorted((REPO / "ros_ws" / "src").iterdir()):
+        if (pkg / "setup.py").exists() and str(pkg) not in sys.path:
+            sys.path.append(str(pkg))
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="launch.py",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n"
+        "  scripts/launch.py                                  # the default scenario\n"
+        "  scripts/launch.py config/scenarios/ieee69_test_day.yaml --ticks 8\n"
+        "  scripts/launch.py --set day=2016-12-20 --set dso.feeder=ieee69 --dry-run\n"
+        "  scripts/launch.py --pacing realtime --rtf 300       # paced, for a live demo",
+    )
+    parser.add_argument(
+        "scenario",
+        nargs="?",
+        default=str(DEFAULT_SCENARIO),
+        help="scenario YAML (default: config/scenarios/default.yaml)",
+    )
+    parser.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="validate, print the commands and parameter files, start nothing",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. --set n_ticks=8 (repeatable)",
+    )
+    parser.add_argument(
+        "--ticks", type=int, help="simulate only the first N ticks (= --set n_ticks=N)"
+    )
+    parser.add_argument("--pacing", choices=("fast", "realtime"), help="= --set run.pacing=...")
+    parser.add_argument(
+        "--rtf", type=float, help="real-time factor (= --set run.real_time_factor=...)"
+    )
+    parser.add_argument(
+        "--out-dir", help="folder for run folders (default: the scenario's run.out_dir)"
+    )
+    parser.add_argument("--name", help="run name prefix (default: the scenario's name)")
+    parser.add_argument(
+        "--verbose",
+        action="store_true",
+        help="print every node log line, including per-tick progress",
+    )
+    parser.add_argument(
+        "--grace-s",
+        type=float,
+        default=5.0,
+        help="seconds between SIGINT and SIGTERM at shutdown (default 5)",
+    )
+    return parser.parse_args(argv)
+
+
+def overrides_from(args: argparse.Namespace) -> dict:
+    from tsodso_core.scenario import parse_override
+
+    out = dict(parse_override(text) for text in args.set)
+    for key, value in (
+        ("n_ticks", args.ticks),
+        ("run.pacing", args.pacing),
+        ("run.real_time_factor", args.rtf),
+        ("name", args.name),
+        ("run.out_dir", args.out_dir),
+    ):
+        if value is not None:
+            out[key] = value
+    return out
+
+
+def print_summary(run_dir: Path) -> None:
+    path = run_dir / "summary.json"
+    if not path.exists():
+        print(f"(no summary.json in {run_dir})")
+        return
+    summary = json.loads(path.read_text())
+    for line in summary.get("text", []):
+        print(line)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    _import_path()
+    from tsodso_core.launcher import Supervisor
+    from tsodso_core.plan import plan_nodes
+    from tsodso_core.runfolder import new_run_dir
+    from tsodso_core.scenario import ScenarioError, dump_scenario, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario, overrides_from(args))
+    except ScenarioError as exc:
+        print(f"launch.py: error: {exc}", file=sys.stderr)
+        return 2
+    out_dir = Path(scenario["run"]["out_dir"])
+    if not out_dir.is_absolute():
+        out_dir = REPO / out_dir
+    if args.dry_run:
+        run_dir = out_dir / f"{scenario['name']}-<timestamp>"
+        params_dir = Path(os.environ.get("TMPDIR", "/tmp")) / "tsodso-dry-run"
+    else:
+        run_dir = new_run_dir(out_dir, scenario["name"])
+        params_dir = run_dir / "params"
+    config_path = run_dir / "config.yaml"
+    specs = plan_nodes(scenario, run_dir, config_path)
+    supervisor = Supervisor(specs, params_dir, grace_sigint_s=args.grace_s)
+    if args.dry_run:
+        for spec, cmd, params in supervisor.commands():
+            print(f"# {spec.name} (required={spec.required}, ends_run={spec.ends_run})")
+            print(shlex.join(cmd))
+            print(params.read_text())
+        return 0
+    config_path.write_text(dump_scenario(scenario))
+    return supervise(supervisor, run_dir, scenario, args.verbose)
+
+
+def supervise(supervisor, run_dir: Path, scenario: dict, verbose: bool) -> int:
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=scenario["n_ticks"],
+        unit="tick",
+        desc=scenario["name"],
+        file=sys.stderr,
+        dynamic_ncols=True,
+        disable=None,
+    )
+
+    def on_line(name: str, line: str) -> None:
+        match = PROGRESS.search(line) if name == "dso_node" else None
+        if match:
+            bar.n = int(match.group(1))
+            bar.refresh()
+            if not verbose:
+                return
+        tqdm.write(f"[{name}] {line}", file=sys.stdout)
+
+    supervisor.on_line = on_line
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _f: supervisor.request_stop(signal.Signals(signum).name))
+    outcome = supervisor.run()
+    bar.close()
+    if outcome.failed_node:
+        print(f"launch.py: error: {outcome.message}; its last log lines:", file=sys.stderr)
+        for line in outcome.last_lines:
+            print(f"  [{outcome.failed_node}] {line}", file=sys.stderr)
+    elif outcome.exit_code != 0:
+        print(f"launch.py: {outcome.message}; every node was shut down", file=sys.stderr)
+    else:
+        print_summary(run_dir)
+    print(run_dir)
+    return outcome.exit_code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
