@@ -1,4 +1,4 @@
-"""ament_python package dso_node: Stage 2 grid: feeders, SimBench profiles, DistFlow SOCP with P/Q-LMPs, and the DSO node."""
+"""ament_python package dso_node; its description is in package.xml."""
 
 from setuptools import find_packages, setup
 
@@ -16,7 +16,7 @@ setup(
     zip_safe=True,
     maintainer="tsodso maintainers",
     maintainer_email="maintainers@tsodso.org",
-    description="Stage 2 grid: feeders, SimBench profiles, DistFlow SOCP with P/Q-LMPs, and the DSO node.",
+    description="tsodso: see package.xml",
     license="Apache-2.0",
     entry_points={"console_scripts": ["dso_node = dso_node.node:main"]},
 )

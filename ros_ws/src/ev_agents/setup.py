@@ -1,4 +1,4 @@
-"""ament_python package ev_agents: EV fleet, POMG environment, shared policy and the EV host node."""
+"""ament_python package ev_agents; its description is in package.xml."""
 
 from setuptools import find_packages, setup
 
@@ -16,7 +16,7 @@ setup(
     zip_safe=True,
     maintainer="tsodso maintainers",
     maintainer_email="maintainers@tsodso.org",
-    description="EV fleet, POMG environment, shared policy and the EV host node.",
+    description="tsodso: see package.xml",
     license="Apache-2.0",
     entry_points={"console_scripts": ["ev_host = ev_agents.node:main"]},
 )

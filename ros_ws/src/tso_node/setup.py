@@ -1,4 +1,4 @@
-"""ament_python package tso_node: Stage 1: modified 6-bus case, frequency-constrained unit commitment, FR pricing, frequency dynamics, TSO node."""
+"""ament_python package tso_node; its description is in package.xml."""
 
 from setuptools import find_packages, setup
 
@@ -16,7 +16,7 @@ setup(
     zip_safe=True,
     maintainer="tsodso maintainers",
     maintainer_email="maintainers@tsodso.org",
-    description="Stage 1: modified 6-bus case, frequency-constrained unit commitment, FR pricing, frequency dynamics, TSO node.",
+    description="tsodso: see package.xml",
     license="Apache-2.0",
     entry_points={"console_scripts": ["tso_node = tso_node.node:main"]},
 )

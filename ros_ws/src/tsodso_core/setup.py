@@ -1,4 +1,4 @@
-"""ament_python package tsodso_core: Shared pure helpers of tsodso: scenario schema, run folders, EV fleet forecast."""
+"""ament_python package tsodso_core; its description is in package.xml."""
 
 from setuptools import find_packages, setup
 
@@ -16,7 +16,7 @@ setup(
     zip_safe=True,
     maintainer="tsodso maintainers",
     maintainer_email="maintainers@tsodso.org",
-    description="Shared pure helpers of tsodso: scenario schema, run folders, EV fleet forecast.",
+    description="tsodso: see package.xml",
     license="Apache-2.0",
     entry_points={"console_scripts": []},
 )

@@ -1,4 +1,4 @@
-"""Start a scenario's nodes as child processes, prefix their logs, and shut them all down cleanly.
+"""Start a scenario's nodes as child processes, prefix their logs, shut them all down cleanly.
 
 No ``launch``/``launch_ros`` (not on PyPI): a small supervisor over ``subprocess``. Each node runs in
 its own process session, so one ``killpg`` reaches it and anything it started. Shutdown escalates
@@ -7,6 +7,7 @@ SIGINT → SIGTERM → SIGKILL after grace periods, and no process of the run ou
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
 import signal
@@ -96,10 +97,8 @@ class _Child:
         lines.put((self.spec.name, None))
 
     def signal_group(self, sig: int) -> None:
-        try:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(self.pgid, sig)
-        except (ProcessLookupError, PermissionError):
-            pass
 
     def group_alive(self) -> bool:
         try:

@@ -1,4 +1,4 @@
-"""Which nodes a scenario starts, with which parameters: the graph plan behind ``scripts/launch.py``."""
+"""Which nodes a scenario starts, with which parameters (the plan behind scripts/launch.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from tsodso_core.launcher import NodeSpec
 
 
 def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> list[NodeSpec]:
-    """Return the scenario's nodes; every node reads the resolved ``config_path`` and ``run_dir``."""
+    """The scenario's nodes; every node reads the resolved ``config_path`` and ``run_dir``."""
     common = {"use_sim_time": True, "scenario": str(config_path), "run_dir": str(run_dir)}
     run = scenario["run"]
     dso = NodeSpec(
@@ -24,6 +24,8 @@ def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> li
             "real_time_factor": run["real_time_factor"],
             "dispatch_deadline_s": run["dispatch_deadline_s"],
             "tso_wait_s": run["tso_wait_s"],
+            "wait_for_subscribers": run["wait_for_subscribers"],
+            "wait_for_subscribers_s": run["wait_for_subscribers_s"],
             "expected_hosts": "",  # comma-separated EV host names (none yet)
         },
         required=True,

@@ -1,7 +1,7 @@
-"""Scenario files: schema, validation with line numbers, defaults, and the resolved form.
+"""Scenario files: schema, validation with line numbers, defaults, the resolved form.
 
-A scenario YAML (``config/scenarios/*.yaml``) says which networks, how many EVs, where, which day and
-which seed. :func:`load_scenario` checks every key against :data:`SCHEMA`; the first problem raises
+A scenario YAML (``config/scenarios/*.yaml``) says which networks, how many EVs, where, which
+day and which seed. :func:`load_scenario` checks every key against :data:`SCHEMA`; the first problem raises
 one :class:`ScenarioError` naming the file, line, key and what to write instead. The resolved
 scenario (defaults filled in) is what a run writes to ``runs/<name>/config.yaml``.
 
@@ -53,23 +53,36 @@ SCHEMA: dict[str, Field] = {
     "dso": _section(
         "stage 2 distribution grid",
         feeder=Field(str, "distribution feeder", default="ieee33", choices=("ieee33", "ieee69")),
-        grid=Field(
+        settings=Field(
             dict,
-            "grid settings (voltage limits, slack costs, eps_gd); see dso_node.distflow",
+            "GridSettings: v_min_pu, v_max_pu, v_root_pu, epsilon_gd, slack costs "
+            "(see dso_node.distflow.GridSettings)",
             default={},
-            items="dso.grid",
+            items="dso.settings",
         ),
-        profiles=Field(
+        load_scale=Field(float, "multiplies every case load (1 = as cased)", default=1.0, min=0.0),
+        bus_types=Field(
             dict,
-            "load profile mapping and scaling; see dso_node.profiles",
+            "SimBench load profile per IEEE bus, overriding the default mapping, e.g. {5: G0-A}",
             default={},
-            items="dso.profiles",
+            items="dso.bus_types",
         ),
-        pv=Field(list, "PV units: list of {bus, ...}", default=[], items="dso.pv"),
-        dg=Field(list, "conventional DGs: list of {bus, ...}", default=[], items="dso.dg"),
+        pv_units=Field(
+            list,
+            "PV plants: list of {bus, installed_kw, inverter_kva, profile}",
+            default=[],
+            items="dso.pv_units",
+        ),
+        dg_units=Field(
+            list,
+            "conventional DGs: list of {bus, p_min_kw, p_max_kw, s_max_kva, min_power_factor, "
+            "cost_p_gbp_per_kwh, cost_q_gbp_per_kvarh, name}",
+            default=[],
+            items="dso.dg_units",
+        ),
         stations=Field(
             list,
-            "charging-station groups: list of {name, type, bus}",
+            "charging-station groups: list of {name, kind, bus}",
             default=[],
             items="dso.stations",
         ),
@@ -112,6 +125,15 @@ SCHEMA: dict[str, Field] = {
             "wall seconds the DSO waits for /tso/day_ahead (source: tso)",
             default=120.0,
             min=0.0,
+        ),
+        wait_for_subscribers=Field(
+            int,
+            "subscribers of /dso/grid_state the DSO waits for before tick 0 (e.g. a plotter)",
+            default=0,
+            min=0,
+        ),
+        wait_for_subscribers_s=Field(
+            float, "longest wait for those subscribers, wall seconds", default=30.0, min=0.0
         ),
         out_dir=Field(
             str, "folder that receives run folders (relative to the repo root)", default="runs"
@@ -268,7 +290,10 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     for dotted, value in (overrides or {}).items():
         _set_dotted(raw, dotted, value, str(path))
     resolved = resolve_scenario(raw, str(path), text)
-    resolved["_source"] = str(path.resolve())
+    price = resolved["dso"]["substation_price"]
+    if price["csv_path"] and not Path(price["csv_path"]).is_absolute():
+        # Relative to the scenario file, made absolute so the resolved copy works from anywhere.
+        price["csv_path"] = str((path.parent / price["csv_path"]).resolve())
     return resolved
 
 

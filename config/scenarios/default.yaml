@@ -1,0 +1,1 @@
+ieee33_test_day.yaml

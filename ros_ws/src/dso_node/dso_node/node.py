@@ -1,0 +1,320 @@
+"""The DSO node: steps a day of 15-minute ticks in lockstep, solving the DistFlow OPF each tick.
+
+Publishes ``/clock`` (simulated time) and ``/dso/grid_state``; subscribes ``/ev/dispatch`` (waits,
+up to a deadline, for every expected EV host's dispatch of the tick) and ``/tso/day_ahead``
+(latched; the substation price when the scenario's price source is ``tso``). All domain logic lives
+in :mod:`dso_node.day` and :mod:`dso_node.distflow`; this file only moves data in and out of ROS.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from dso_node.day import DsoDay, PriceError, substation_prices, tick_time, tso_price_gbp_per_kwh
+from dso_node.distflow import TickResult
+from tsodso_core.runfolder import CsvAppender, write_json
+from tsodso_core.scenario import ScenarioError, load_scenario
+from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
+
+QOS_CLOCK = QoSProfile(
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+)
+QOS_STATE = QoSProfile(
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+)
+QOS_LATCHED = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+
+# name -> (type, default, description)
+PARAMETERS = {
+    "scenario": (ParameterType.PARAMETER_STRING, "", "resolved scenario YAML of the run"),
+    "run_dir": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "run folder for ticks.csv and summary.json ('' = write nothing)",
+    ),
+    "feeder": (ParameterType.PARAMETER_STRING, "", "feeder override: ieee33 | ieee69"),
+    "day": (ParameterType.PARAMETER_STRING, "", "day override, YYYY-MM-DD (2016)"),
+    "n_ticks": (ParameterType.PARAMETER_INTEGER, 0, "ticks to run (0 = the scenario's)"),
+    "pacing": (ParameterType.PARAMETER_STRING, "fast", "fast | realtime"),
+    "real_time_factor": (
+        ParameterType.PARAMETER_DOUBLE,
+        60.0,
+        "simulated seconds per wall second when pacing is realtime",
+    ),
+    "dispatch_deadline_s": (
+        ParameterType.PARAMETER_DOUBLE,
+        5.0,
+        "wall seconds to wait for each expected host's dispatch",
+    ),
+    "tso_wait_s": (
+        ParameterType.PARAMETER_DOUBLE,
+        120.0,
+        "wall seconds to wait for /tso/day_ahead when prices come from the TSO",
+    ),
+    "expected_hosts": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "comma-separated EV host names whose dispatch each tick waits for",
+    ),
+    "wait_for_subscribers": (
+        ParameterType.PARAMETER_INTEGER,
+        0,
+        "subscribers of /dso/grid_state to wait for before tick 0",
+    ),
+    "wait_for_subscribers_s": (
+        ParameterType.PARAMETER_DOUBLE,
+        30.0,
+        "longest wait for those subscribers",
+    ),
+}
+
+
+class DsoNode(Node):
+    """Thin ROS wrapper of :class:`dso_node.day.DsoDay`."""
+
+    def __init__(self) -> None:
+        super().__init__("dso_node")
+        for name, (ptype, default, doc) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=doc))
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.p = p
+        overrides = {
+            k: v
+            for k, v in (("dso.feeder", p["feeder"]), ("day", p["day"]), ("n_ticks", p["n_ticks"]))
+            if v
+        }
+        self.scenario = load_scenario(p["scenario"], overrides)
+        self.model = DsoDay(self.scenario)
+        self.prices = substation_prices(self.scenario, self.model.n_ticks)
+        self.hosts = [h.strip() for h in p["expected_hosts"].split(",") if h.strip()]
+        self.dispatch: dict[int, dict[str, EvDispatch]] = {}
+        self.schedule: DayAheadSchedule | None = None
+
+        self.clock_pub = self.create_publisher(Clock, "/clock", QOS_CLOCK)
+        self.state_pub = self.create_publisher(GridState, "/dso/grid_state", QOS_STATE)
+        self.create_subscription(EvDispatch, "/ev/dispatch", self._on_dispatch, QOS_STATE)
+        self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
+        run_dir = Path(p["run_dir"]) if p["run_dir"] else None
+        self.run_dir = run_dir
+        self.ticks_csv = None
+        if run_dir is not None:
+            from dso_node.day import TICK_COLUMNS
+
+            self.ticks_csv = CsvAppender(run_dir / "ticks.csv", TICK_COLUMNS)
+
+    # --- callbacks --------------------------------------------------------------------------
+    def _on_dispatch(self, msg: EvDispatch) -> None:
+        self.dispatch.setdefault(int(msg.tick), {})[msg.host] = msg
+
+    def _on_schedule(self, msg: DayAheadSchedule) -> None:
+        self.schedule = msg
+        self.get_logger().info(f"received the TSO day-ahead schedule for {msg.day}")
+
+    # --- the day ----------------------------------------------------------------------------
+    def run_day(self, executor: SingleThreadedExecutor) -> None:
+        """Step every tick in lockstep; returns after the last tick's state is published."""
+        self._wait_for_subscribers(executor)
+        prices = self.prices if self.prices is not None else self._tso_prices(executor)
+        n = self.model.n_ticks
+        start_wall = time.monotonic()
+        tick_wall_s = 900.0 / self.p["real_time_factor"]
+        for tick in range(n):
+            self._publish_clock(tick)
+            ev_p, ev_q, missing = self._collect_dispatch(tick, executor)
+            result = self.model.solve_tick(tick, float(prices[tick]), ev_p, ev_q)
+            self.model.summary.add(tick, result, missing)
+            self.state_pub.publish(self._grid_state(tick, result, float(prices[tick]), missing))
+            if self.ticks_csv is not None:
+                self.ticks_csv.write_rows(self.model.tick_rows(tick, result, ev_p, ev_q))
+            flag = "" if result.feasible else " INFEASIBLE (slack used)"
+            self.get_logger().info(
+                f"tick {tick + 1}/{n} solved in {result.solve_time_ms:.2f} ms, "
+                f"v {np.min(result.voltage_pu):.4f}..{np.max(result.voltage_pu):.4f} p.u.{flag}"
+            )
+            if self.p["pacing"] == "realtime":
+                self._spin_until(executor, start_wall + (tick + 1) * tick_wall_s)
+            else:
+                executor.spin_once(timeout_sec=0.0)
+        self._publish_clock(n)
+        self.write_summary(complete=True)
+
+    def _wait_for_subscribers(self, executor: SingleThreadedExecutor) -> None:
+        want = int(self.p["wait_for_subscribers"])
+        deadline = time.monotonic() + float(self.p["wait_for_subscribers_s"])
+        while self.state_pub.get_subscription_count() < want and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+
+    def _tso_prices(self, executor: SingleThreadedExecutor) -> np.ndarray:
+        deadline = time.monotonic() + float(self.p["tso_wait_s"])
+        while self.schedule is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        if self.schedule is None:
+            raise PriceError(
+                f"no schedule on /tso/day_ahead within {self.p['tso_wait_s']} s: "
+                "start the TSO node (scenario tso section) or set "
+                "dso.substation_price.source to constant or csv"
+            )
+        s = self.schedule
+        return tso_price_gbp_per_kwh(
+            np.asarray(s.lmp_gbp_per_mwh),
+            len(s.bus_names),
+            int(s.dso_bus_index),
+            self.model.n_ticks,
+        )
+
+    def _collect_dispatch(
+        self, tick: int, executor: SingleThreadedExecutor
+    ) -> tuple[np.ndarray, np.ndarray, int]:
+        """Per-bus EV P and Q of this tick; hosts missing at the deadline count as idle."""
+        n_bus = self.model.feeder.n_bus
+        ev_p, ev_q = np.zeros(n_bus), np.zeros(n_bus)
+        if not self.hosts:
+            return ev_p, ev_q, 0
+        deadline = time.monotonic() + float(self.p["dispatch_deadline_s"])
+        while time.monotonic() < deadline and len(
+            self.dispatch.get(tick, {}).keys() & set(self.hosts)
+        ) < len(self.hosts):
+            executor.spin_once(timeout_sec=0.01)
+        got = self.dispatch.pop(tick, {})
+        missing = 0
+        for host in self.hosts:
+            msg = got.get(host)
+            if msg is None:
+                self.get_logger().warning(
+                    f"tick {tick}: no dispatch from host '{host}' by the "
+                    "deadline; its EVs are treated as idle"
+                )
+                missing += 1
+                continue
+            idx = [self.model.feeder.bus_index(int(b)) for b in msg.bus]
+            np.add.at(ev_p, idx, np.asarray(msg.p_kw))
+            np.add.at(ev_q, idx, np.asarray(msg.q_kvar))
+        return ev_p, ev_q, missing
+
+    def _spin_until(self, executor: SingleThreadedExecutor, wall_deadline: float) -> None:
+        while (left := wall_deadline - time.monotonic()) > 0:
+            executor.spin_once(timeout_sec=min(left, 0.1))
+
+    # --- messages and files -----------------------------------------------------------------
+    def _stamp(self, tick: int) -> Time:
+        seconds = tick_time(self.model.day, tick).timestamp()
+        return Time(sec=int(seconds), nanosec=round((seconds % 1) * 1e9))
+
+    def _publish_clock(self, tick: int) -> None:
+        self.clock_pub.publish(Clock(clock=self._stamp(tick)))
+
+    def _grid_state(self, tick: int, r: TickResult, price: float, missing: int) -> GridState:
+        f = self.model.feeder
+        msg = GridState()
+        msg.header.stamp = self._stamp(tick)
+        msg.header.frame_id = f.name
+        msg.tick, msg.n_ticks, msg.feeder = tick, self.model.n_ticks, f.name
+        msg.time_iso = tick_time(self.model.day, tick).isoformat()
+        msg.bus = [int(b) for b in f.bus_numbers]
+        for name in (
+            "p_lmp_gbp_per_kwh",
+            "q_lmp_gbp_per_kvarh",
+            "voltage_pu",
+            "p_inj_kw",
+            "q_inj_kvar",
+            "branch_p_kw",
+            "branch_q_kvar",
+            "branch_loading_pct",
+            "dg_p_kw",
+            "dg_q_kvar",
+            "pv_curtailment_kw",
+        ):
+            setattr(msg, name, np.asarray(getattr(r, name), dtype=float))
+        msg.branch_from_bus = [int(b) for b in f.branch_from_bus]
+        msg.branch_to_bus = [int(b) for b in f.branch_to_bus]
+        for name in (
+            "losses_kw",
+            "substation_p_kw",
+            "substation_q_kvar",
+            "relaxation_gap_pu",
+            "max_voltage_violation_pu",
+            "max_ampacity_violation_pct",
+            "solve_time_ms",
+            "cost_gbp_per_h",
+        ):
+            setattr(msg, name, float(getattr(r, name)))
+        msg.substation_price_gbp_per_kwh = price
+        msg.feasible = bool(r.feasible)
+        msg.n_voltage_violations = int(r.n_voltage_violations)
+        msg.n_ampacity_violations = int(r.n_ampacity_violations)
+        msg.solver_status = str(r.solver_status)
+        msg.n_ev_missing = missing
+        return msg
+
+    def write_summary(self, complete: bool) -> None:
+        """Write summary.json (also for an interrupted day, marked ``complete: false``)."""
+        if self.run_dir is None or self.model.summary.n_ticks == 0:
+            return
+        summary = self.model.summary
+        text = summary.text() if complete else ["(interrupted)", *summary.text()]
+        write_json(
+            self.run_dir / "summary.json",
+            {
+                "scenario": self.scenario["name"],
+                "complete": complete,
+                "dso": summary.to_dict(),
+                "text": text,
+                "written_at": dt.datetime.now(dt.UTC).isoformat(),
+            },
+        )
+
+    def close(self) -> None:
+        if self.ticks_csv is not None:
+            self.ticks_csv.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = DsoNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.run_day(executor)
+        node.get_logger().info("day complete")
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130
+        if node is not None:
+            node.write_summary(complete=False)
+    except (ScenarioError, PriceError, ValueError) as exc:
+        print(f"dso_node: error: {exc}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

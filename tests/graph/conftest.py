@@ -1,0 +1,100 @@
+"""Graph-test helpers: an isolated ROS domain per test, the launcher as a real subprocess.
+
+Every graph test gets its own ``ROS_DOMAIN_ID`` (unique per test process and test) and discovery
+limited to localhost, so parallel runs and other graphs on the machine never cross-talk.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+LAUNCH = REPO / "scripts" / "launch.py"
+_domains = itertools.count()
+
+
+def _need_workspace() -> None:
+    try:
+        import rclpy  # noqa: F401
+
+        import tsodso_msgs.msg  # noqa: F401
+    except ImportError as exc:
+        pytest.fail(f"graph tests need the built workspace ({exc}): run them via ./scripts/test")
+
+
+@pytest.fixture
+def ros_domain(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
+    """A ROS domain of this test alone (1..200), set for this process and its children."""
+    _need_workspace()
+    domain = 1 + (os.getpid() * 7 + next(_domains) * 13) % 200
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    yield domain
+
+
+class Launch:
+    """``scripts/launch.py`` running as a subprocess, its output collected."""
+
+    def __init__(self, args: list[str], out_dir: Path) -> None:
+        self.out_dir = out_dir
+        self.proc = subprocess.Popen(
+            [sys.executable, "-u", str(LAUNCH), *args, "--out-dir", str(out_dir)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=REPO,
+            start_new_session=True,
+        )
+        self.output = ""
+
+    def wait(self, timeout_s: float) -> int:
+        try:
+            out, _ = self.proc.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            out, _ = self.proc.communicate()
+            self.output += out
+            pytest.fail(f"launch.py did not finish in {timeout_s} s; output:\n{self.output}")
+        self.output += out
+        return self.proc.returncode
+
+    def interrupt(self) -> None:
+        self.proc.send_signal(signal.SIGINT)
+
+    def kill(self) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
+
+    def run_dir(self) -> Path:
+        lines = [line for line in self.output.strip().splitlines() if line.strip()]
+        assert lines, "launch.py printed nothing"
+        path = Path(lines[-1])
+        assert path.is_dir() and path.parent == self.out_dir, (
+            f"last line is not the run folder:\n{self.output}"
+        )
+        return path
+
+
+@pytest.fixture
+def launch(tmp_path: Path) -> Iterator[Callable[..., Launch]]:
+    started: list[Launch] = []
+
+    def start(*args: str) -> Launch:
+        run = Launch(list(args), tmp_path / "runs")
+        started.append(run)
+        return run
+
+    yield start
+    for run in started:
+        if run.proc.poll() is None:
+            run.kill()
+            run.proc.wait()
