@@ -129,7 +129,7 @@ def test_params_file_is_ros_format(tmp_path: Path) -> None:
         name="dso_node", module="dso_node.node", parameters={"use_sim_time": True, "n_ticks": 4}
     )
     sup = Supervisor([spec], tmp_path)
-    [(got, cmd, params)] = sup.commands()
+    [(_spec_out, cmd, params)] = sup.commands()
     assert yaml.safe_load(params.read_text()) == {
         "dso_node": {"ros__parameters": {"use_sim_time": True, "n_ticks": 4}}
     }

@@ -69,7 +69,9 @@ def simbench_profile_dir(scenario: int = 0) -> Path:
         p = Path(loc) / "networks" / f"1-complete_data-mixed-all-{scenario}-sw"
         if (p / "LoadProfile.csv").exists():
             return p
-    raise ProfileError(f"SimBench profile CSVs for scenario {scenario} not found: reinstall simbench")
+    raise ProfileError(
+        f"SimBench profile CSVs for scenario {scenario} not found: reinstall simbench"
+    )
 
 
 def _table(kind: Literal["load", "res"], scenario: int) -> dict[str, np.ndarray]:
@@ -110,7 +112,9 @@ def _check_day(day: dt.date) -> dt.date:
     if isinstance(day, dt.datetime):
         day = day.date()
     if not isinstance(day, dt.date):
-        raise ProfileError(f"day {day!r} is not a datetime.date: pass e.g. datetime.date(2016, 3, 1)")
+        raise ProfileError(
+            f"day {day!r} is not a datetime.date: pass e.g. datetime.date(2016, 3, 1)"
+        )
     if day.year != YEAR:
         raise ProfileError(
             f"day {day.isoformat()} is outside the SimBench profile year {YEAR}: "
@@ -120,7 +124,7 @@ def _check_day(day: dt.date) -> dt.date:
 
 
 def split_of(day: dt.date) -> Literal["train", "test"]:
-    """"train" for January–November, "test" for December (the paper's split; paper used Ausgrid
+    """ "train" for January–November, "test" for December (the paper's split; paper used Ausgrid
     data, we use SimBench 2016)."""
     return "test" if _check_day(day).month == 12 else "train"
 
@@ -189,7 +193,7 @@ def day_profiles(
     types = default_bus_types(feeder)
     for b, t in (bus_types or {}).items():
         try:
-            feeder.bus_index(b, "bus in bus_types")
+            feeder.bus_index(b, "bus_types bus")
         except FeederError as e:
             raise ProfileError(str(e)) from None
         types[int(b)] = t
@@ -199,7 +203,9 @@ def day_profiles(
                 f"load profile {t!r} (bus {b}) is not a SimBench load profile: use one of "
                 f"{', '.join(sorted(n for n in loads if n[:1] in 'HGL'))}"
             )
-    rows = slice((day.timetuple().tm_yday - 1) * TICKS_PER_DAY, day.timetuple().tm_yday * 96)
+    rows = slice(
+        (day.timetuple().tm_yday - 1) * TICKS_PER_DAY, day.timetuple().tm_yday * TICKS_PER_DAY
+    )
     shape = np.zeros((TICKS_PER_DAY, feeder.n_bus))
     p = shape.copy()
     q = shape.copy()

@@ -1,8 +1,9 @@
 """Start a scenario's nodes as child processes, prefix their logs, shut them all down cleanly.
 
-No ``launch``/``launch_ros`` (not on PyPI): a small supervisor over ``subprocess``. Each node runs in
-its own process session, so one ``killpg`` reaches it and anything it started. Shutdown escalates
-SIGINT → SIGTERM → SIGKILL after grace periods, and no process of the run outlives the launcher.
+No ``launch``/``launch_ros`` (not on PyPI): a small supervisor over ``subprocess``. Each
+node runs in its own process session, so one ``killpg`` reaches it and anything it started.
+Shutdown escalates SIGINT → SIGTERM → SIGKILL after grace periods, and no process of the run
+outlives the launcher.
 """
 
 from __future__ import annotations

@@ -1,12 +1,14 @@
 """Scenario files: schema, validation with line numbers, defaults, the resolved form.
 
-A scenario YAML (``config/scenarios/*.yaml``) says which networks, how many EVs, where, which
-day and which seed. :func:`load_scenario` checks every key against :data:`SCHEMA`; the first problem raises
-one :class:`ScenarioError` naming the file, line, key and what to write instead. The resolved
-scenario (defaults filled in) is what a run writes to ``runs/<name>/config.yaml``.
+A scenario YAML (``config/scenarios/*.yaml``) says which networks, how many EVs, where,
+which day and which seed. :func:`load_scenario` checks every key against :data:`SCHEMA`;
+the first problem raises one :class:`ScenarioError` naming the file, line, key and what to
+write instead. The resolved scenario (defaults filled in) is what a run writes to
+``runs/<name>/config.yaml``.
 
-Device lists (``dso.pv``, ``dso.dg``, ``dso.stations``) are checked by the domain packages that own
-them, through hooks their ``scenario_checks`` modules register in :data:`ITEM_CHECKS`.
+Device lists (``dso.pv_units``, ``dso.dg_units``, ``dso.stations``) are checked by the
+domain packages that own them, through hooks their ``scenario_checks`` modules register in
+:data:`ITEM_CHECKS`.
 """
 
 from __future__ import annotations
