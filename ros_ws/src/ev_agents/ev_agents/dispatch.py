@@ -1,0 +1,375 @@
+"""Stage-2 EV dispatch: action mapping, energy transition and reward (paper Sec. III.B).
+
+Everything is vectorised over EVs (numpy arrays of shape (n,)); ``map_actions_reference`` is a
+per-EV loop of the same rules that the tests use to check the vectorised path.
+
+Action mapping (eq. action), per connected EV with energy E at the start of the tick:
+
+1. Clip the action into its box: a_fr to [0, 1], a_p and a_q to [-1, 1] (±inf go to the bounds);
+   NaN is rejected with ``ActionError``.
+2. Per-tick limits from the power and energy bounds (eqs. tran_meesc, tran_meesd; the paper writes
+   (Ē − E)/η, i.e. energy per step, we divide by Δt to get kW):
+   P_ceil = min(P̄, (Ē − E)/(η Δt)) ≥ 0,  P_floor = max(−P̄, (E̲ − E) η / Δt) ≤ 0.
+3. FR reserve: R = min(a_fr·R̃, P_ceil − P_floor). R is *upward* reserve: after an infeed loss the
+   EV can raise its output by R, i.e. lower P to P − R. The EV must keep that headroom, so
+   P ≥ R + P_floor — this is the paper's P ∈ [R − P̄, P̄] whenever the battery holds more than one
+   tick of full discharge above E̲, and is tighter (energy-backed) near E̲. The energy a call would
+   use (seconds to minutes of delivery after a rare event) is not reserved. R̃ of a disconnected EV
+   is treated as 0 (eq. ev pfr_limit_2 allows no reserve without A_{i,t} = 1).
+4. Active power: a_p ≥ 0 → P_raw = a_p·P̄ (charging); a_p < 0 → P_raw = a_p·(P̄ − R)
+   (discharging), so a_p = −1, 0, +1 give R − P̄, 0, P̄: the paper's interval [R − P̄, P̄] with 0
+   ↔ idle; P_raw is clipped to that interval (matters only when R > P̄).
+5. Departure guarantee ("must charge"): with k ticks left before departure and target E*, the
+   energy after this tick must be E_req = E* − (k − 1)·P̄ η Δt or more, so that full power in the
+   remaining ticks still reaches E*. That is the signed bound P ≥ P_dep with
+   P_dep = (E_req − E)/(η Δt) if E_req > E (must charge) else (E_req − E)·η/Δt (may discharge
+   that far). The DayPlan makes the target reachable at arrival, so P_dep ≤ P_ceil by induction
+   and no EV is stranded. ``Dispatch.p_must_kw`` reports [P_dep]^+.
+6. P = clip(P_raw, max(R + P_floor, P_dep), P_ceil); P^c = [P]^+, P^d = [P]^- (eqs. tran_meesc,
+   tran_meesd). Sign: P > 0 charging (drawn from the grid).
+7. Reactive power: Q = a_q·sqrt(S̄² − P²) (positive = injected into the grid).
+Disconnected EVs: P = Q = R = 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fleet import TICK_H, DayPlan, EvLimits
+
+ACTION_DIM = 3  # [a_fr, a_p, a_q] (eq. action)
+ACTION_LOW = np.array([0.0, -1.0, -1.0])
+ACTION_HIGH = np.array([1.0, 1.0, 1.0])
+ENERGY_TOL_KWH = 1e-6  # accepted rounding outside [E̲, Ē] in an input energy
+TARGET_TOL_KWH = 1e-9  # a departure meets its target if E >= target - this
+
+
+class ActionError(ValueError):
+    """An action array is malformed (wrong shape or NaN)."""
+
+
+@dataclass(frozen=True)
+class Dispatch:
+    """The mapped, feasible set-points of one tick, arrays of shape (n,)."""
+
+    p_kw: np.ndarray  # P^ev = P^c + P^d, > 0 charging
+    p_charge_kw: np.ndarray  # P^c >= 0
+    p_discharge_kw: np.ndarray  # P^d <= 0
+    q_kvar: np.ndarray  # > 0 injected into the grid
+    fr_kw: np.ndarray  # R, upward FR reserve held
+    fr_scheduled_kw: np.ndarray  # R̃ as used (0 for disconnected EVs)
+    p_must_kw: np.ndarray  # must-charge power [P_dep]^+ of the departure guarantee (0 if none)
+    connected: np.ndarray  # bool
+
+
+@dataclass(frozen=True)
+class RewardBreakdown:
+    """Reward of one tick (eq. reward dso) in GBP per EV, and its parts (revenue table)."""
+
+    total_gbp: np.ndarray
+    fr_revenue_gbp: np.ndarray  # λFR·R·Δt
+    penalty_gbp: np.ndarray  # κ·(R̃ − R)·Δt (subtracted)
+    p_cost_gbp: np.ndarray  # λP·P·Δt (subtracted; negative when discharging at a positive price)
+    q_revenue_gbp: np.ndarray  # λQ·Q·Δt
+
+
+def _as_vector(x: np.ndarray | float, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim == 0:
+        return np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got {arr.shape}")
+    return arr
+
+
+def clip_actions(actions: np.ndarray, n: int) -> np.ndarray:
+    """Check shape (n, 3), reject NaN, clip into [0,1]×[-1,1]×[-1,1]."""
+    a = np.asarray(actions, dtype=float)
+    if a.shape != (n, ACTION_DIM):
+        raise ActionError(
+            f"actions must have shape ({n}, {ACTION_DIM}) = (EVs, [a_fr, a_p, a_q]), got {a.shape}"
+        )
+    if np.isnan(a).any():
+        bad = np.unique(np.argwhere(np.isnan(a))[:, 0])[:5].tolist()
+        raise ActionError(f"actions contain NaN (EV rows {bad}...); fix the policy output")
+    return np.clip(a, ACTION_LOW, ACTION_HIGH)
+
+
+def map_actions(
+    actions: np.ndarray,
+    energy_kwh: np.ndarray,
+    fr_scheduled_kw: np.ndarray | float,
+    connected: np.ndarray,
+    ticks_to_departure: np.ndarray,
+    departure_target_kwh: np.ndarray,
+    limits: EvLimits,
+    period_h: float = TICK_H,
+) -> Dispatch:
+    """Map raw actions (n, 3) to feasible P, Q, R (module docstring; eqs. action, tran_meesc/d).
+
+    ``ticks_to_departure`` is k (plugged-in ticks left before the next deadline — a departure
+    or, for home EVs, the end of the day — inf if none) and ``departure_target_kwh`` the energy
+    due then (``DayPlan.pending_target_kwh[t]``).
+    """
+    n = limits.n
+    a = clip_actions(actions, n)
+    e = _as_vector(energy_kwh, n, "energy_kwh")
+    r_sched = _as_vector(fr_scheduled_kw, n, "fr_scheduled_kw")
+    ticks = _as_vector(ticks_to_departure, n, "ticks_to_departure")
+    target = _as_vector(departure_target_kwh, n, "departure_target_kwh")
+    conn = np.asarray(connected, dtype=bool)
+    if conn.shape != (n,):
+        raise ValueError(f"connected must have shape ({n},), got {conn.shape}")
+    if np.isnan(r_sched).any() or (r_sched < 0).any():
+        raise ValueError("fr_scheduled_kw must be >= 0 and not NaN (R̃ is upward reserve)")
+    pmax, smax, eta = limits.p_max_kw, limits.s_max_kva, limits.efficiency
+    emin, emax = limits.e_min_kwh, limits.e_max_kwh
+    if np.isnan(ticks).any() or np.isnan(target).any():
+        raise ValueError("ticks_to_departure/departure_target_kwh contain NaN (use inf for none)")
+    out_of_range = (e < emin - ENERGY_TOL_KWH) | (e > emax + ENERGY_TOL_KWH) | np.isnan(e)
+    if out_of_range.any():
+        bad = np.flatnonzero(out_of_range)[:5]
+        raise ValueError(f"energy_kwh outside [E̲, Ē] for EVs {bad.tolist()}; check the state")
+
+    a_fr, a_p, a_q = a[:, 0], a[:, 1], a[:, 2]
+    dt = period_h
+    p_ceil = np.maximum(np.minimum(pmax, (emax - e) / (eta * dt)), 0.0)
+    p_floor = np.minimum(np.maximum(-pmax, (emin - e) * eta / dt), 0.0)
+    # Departure bound: E_{t+1} >= E_req = E* - (k - 1) P̄ η Δt (charging adds P η Δt, discharging
+    # removes |P| Δt / η), i.e. a signed lower bound on P; -inf when no departure is pending.
+    e_req = target - (ticks - 1.0) * pmax * eta * dt
+    gap = e_req - e
+    p_dep = np.where(gap > 0.0, gap / (eta * dt), gap * eta / dt)
+    p_dep = np.minimum(p_dep, p_ceil)
+    r_used = np.where(conn, r_sched, 0.0)
+    r = np.minimum(a_fr * r_used, p_ceil - p_floor)
+    p_raw = np.where(a_p >= 0.0, a_p * pmax, a_p * (pmax - r))
+    p_raw = np.minimum(np.maximum(p_raw, r - pmax), pmax)
+    p_lo = np.maximum(r + p_floor, p_dep)
+    p = np.minimum(np.maximum(p_raw, p_lo), p_ceil)
+    q = a_q * np.sqrt(np.maximum(smax * smax - p * p, 0.0))
+
+    p = np.where(conn, p, 0.0)
+    q = np.where(conn, q, 0.0)
+    r = np.where(conn, r, 0.0)
+    return Dispatch(
+        p_kw=p,
+        p_charge_kw=np.maximum(p, 0.0),
+        p_discharge_kw=np.minimum(p, 0.0),
+        q_kvar=q,
+        fr_kw=r,
+        fr_scheduled_kw=r_used,
+        p_must_kw=np.where(conn, np.maximum(p_dep, 0.0), 0.0),
+        connected=conn,
+    )
+
+
+def map_actions_reference(
+    actions: np.ndarray,
+    energy_kwh: np.ndarray,
+    fr_scheduled_kw: np.ndarray,
+    connected: np.ndarray,
+    ticks_to_departure: np.ndarray,
+    departure_target_kwh: np.ndarray,
+    limits: EvLimits,
+    period_h: float = TICK_H,
+) -> Dispatch:
+    """The same mapping as ``map_actions``, one EV at a time in plain Python (test reference)."""
+    n = limits.n
+    out = {k: np.zeros(n) for k in ("p", "q", "r", "rs", "must")}
+    for i in range(n):
+        a_fr, a_p, a_q = (float(v) for v in actions[i])
+        if math.isnan(a_fr) or math.isnan(a_p) or math.isnan(a_q):
+            raise ActionError(f"action of EV {i} contains NaN")
+        a_fr = min(max(a_fr, 0.0), 1.0)
+        a_p = min(max(a_p, -1.0), 1.0)
+        a_q = min(max(a_q, -1.0), 1.0)
+        if not connected[i]:
+            continue
+        pmax, smax = float(limits.p_max_kw[i]), float(limits.s_max_kva[i])
+        eta, e = float(limits.efficiency[i]), float(energy_kwh[i])
+        emin, emax = float(limits.e_min_kwh[i]), float(limits.e_max_kwh[i])
+        ceil = max(min(pmax, (emax - e) / (eta * period_h)), 0.0)
+        floor = min(max(-pmax, (emin - e) * eta / period_h), 0.0)
+        k, target = float(ticks_to_departure[i]), float(departure_target_kwh[i])
+        gap = target - (k - 1.0) * pmax * eta * period_h - e
+        dep = min(gap / (eta * period_h) if gap > 0.0 else gap * eta / period_h, ceil)
+        rs = float(fr_scheduled_kw[i])
+        r = min(a_fr * rs, ceil - floor)
+        p_raw = a_p * pmax if a_p >= 0.0 else a_p * (pmax - r)
+        p_raw = min(max(p_raw, r - pmax), pmax)
+        p = min(max(p_raw, max(r + floor, dep)), ceil)
+        q = a_q * math.sqrt(max(smax * smax - p * p, 0.0))
+        for key, val in (("p", p), ("q", q), ("r", r), ("rs", rs), ("must", max(dep, 0.0))):
+            out[key][i] = val
+    p = out["p"]
+    return Dispatch(
+        p_kw=p,
+        p_charge_kw=np.maximum(p, 0.0),
+        p_discharge_kw=np.minimum(p, 0.0),
+        q_kvar=out["q"],
+        fr_kw=out["r"],
+        fr_scheduled_kw=out["rs"],
+        p_must_kw=out["must"],
+        connected=np.asarray(connected, dtype=bool).copy(),
+    )
+
+
+def next_energy(
+    energy_kwh: np.ndarray,
+    dispatch: Dispatch,
+    travel_energy_kwh: np.ndarray,
+    limits: EvLimits,
+    period_h: float = TICK_H,
+) -> np.ndarray:
+    """E_{t+1} by eq. ev storage soc: (P^c η + P^d/η)Δt if plugged in, −E^rd while away.
+
+    The mapping keeps E inside [E̲, Ē]; only float rounding (< ENERGY_TOL_KWH) is clipped away.
+    A larger excursion means a broken invariant (e.g. an EV left below its target) and raises.
+    """
+    eta = limits.efficiency
+    gain = (dispatch.p_charge_kw * eta + dispatch.p_discharge_kw / eta) * period_h
+    e_next = np.where(dispatch.connected, energy_kwh + gain, energy_kwh - travel_energy_kwh)
+    lo, hi = limits.e_min_kwh, limits.e_max_kwh
+    bad = (e_next < lo - ENERGY_TOL_KWH) | (e_next > hi + ENERGY_TOL_KWH)
+    if bad.any():
+        idx = np.flatnonzero(bad)[:5].tolist()
+        raise RuntimeError(
+            f"energy of EVs {idx} would leave [E̲, Ē] (travel larger than the energy left?); "
+            "the day plan or the state passed in is inconsistent"
+        )
+    return np.clip(e_next, lo, hi)
+
+
+def reward(
+    dispatch: Dispatch,
+    lmp_p_gbp_per_kwh: np.ndarray | float,
+    lmp_q_gbp_per_kvarh: np.ndarray | float,
+    fr_price_gbp_per_kw_h: np.ndarray | float,
+    kappa_gbp_per_kw_h: float,
+    period_h: float = TICK_H,
+) -> RewardBreakdown:
+    """Eq. reward dso over one tick: r = (λFR·R − κ(R̃ − R) − λP·P + λQ·Q)·Δt, in GBP.
+
+    Units: λP GBP/kWh, λQ GBP/kvarh, λFR and κ GBP per kW of reserve per hour (the TSO's
+    GBP/MW/h divided by 1000); P kW, Q kvar, R kW, Δt h. Prices are the ones at each EV's bus.
+    """
+    n = dispatch.p_kw.shape[0]
+    lp = _as_vector(lmp_p_gbp_per_kwh, n, "lmp_p_gbp_per_kwh")
+    lq = _as_vector(lmp_q_gbp_per_kvarh, n, "lmp_q_gbp_per_kvarh")
+    lfr = _as_vector(fr_price_gbp_per_kw_h, n, "fr_price_gbp_per_kw_h")
+    if not np.isfinite(kappa_gbp_per_kw_h) or kappa_gbp_per_kw_h < 0:
+        raise ValueError("kappa_gbp_per_kw_h must be a finite number >= 0 (shortfall penalty)")
+    r, rs, p, q = dispatch.fr_kw, dispatch.fr_scheduled_kw, dispatch.p_kw, dispatch.q_kvar
+    total = (lfr * r - kappa_gbp_per_kw_h * (rs - r) - lp * p + lq * q) * period_h
+    return RewardBreakdown(
+        total_gbp=total,
+        fr_revenue_gbp=lfr * r * period_h,
+        penalty_gbp=kappa_gbp_per_kw_h * (rs - r) * period_h,
+        p_cost_gbp=lp * p * period_h,
+        q_revenue_gbp=lq * q * period_h,
+    )
+
+
+def user_satisfaction(energy_at_departure_kwh: np.ndarray, target_kwh: np.ndarray) -> float:
+    """Fraction of departures whose energy met the target (1.0 when there were none)."""
+    e = np.asarray(energy_at_departure_kwh, dtype=float)
+    t = np.asarray(target_kwh, dtype=float)
+    if e.shape != t.shape:
+        raise ValueError(f"energies {e.shape} and targets {t.shape} must have the same shape")
+    if e.size == 0:
+        return 1.0
+    return float(np.mean(e >= t - TARGET_TOL_KWH))
+
+
+class FleetDay:
+    """Steps one DayPlan of a set of EVs tick by tick: map actions, then advance the energy.
+
+    Usage per tick: ``d = day.dispatch(actions, fr_scheduled_kw)`` (send P, Q, R to the DSO),
+    then ``day.advance(d)``. The energy before departure is logged for user satisfaction.
+    """
+
+    def __init__(self, limits: EvLimits, plan: DayPlan, period_h: float = TICK_H) -> None:
+        if limits.n != plan.n:
+            raise ValueError(f"limits are for {limits.n} EVs but the plan for {plan.n}")
+        self.limits = limits
+        self.plan = plan
+        self.period_h = period_h
+        self.tick = 0
+        self.energy_kwh = plan.e_init_kwh.astype(float).copy()
+        self.energy_at_departure_kwh = np.full(plan.n, np.nan)
+        self._log_departures()
+
+    @property
+    def done(self) -> bool:
+        return self.tick >= self.plan.n_ticks
+
+    @property
+    def connected(self) -> np.ndarray:
+        return self.plan.connected[self.tick]
+
+    def _check_running(self) -> None:
+        if self.done:
+            raise RuntimeError(f"the day is over (tick {self.tick}); start a new FleetDay")
+
+    def features(self) -> dict[str, np.ndarray]:
+        """The EV-side observation features at the current tick (see policy.OBS_LAYOUT)."""
+        self._check_running()
+        ttd = self.plan.ticks_to_departure[self.tick]
+        pending = np.isfinite(ttd)
+        hours = np.where(pending, ttd * self.period_h, 0.0)
+        target = self.plan.pending_target_kwh[self.tick]
+        needed = np.where(pending, np.maximum(target - self.energy_kwh, 0.0), 0.0)
+        return {
+            "energy_kwh": self.energy_kwh.copy(),
+            "connected": self.connected.astype(float),
+            "hours_to_departure": hours,
+            "energy_needed_kwh": needed,
+        }
+
+    def dispatch(self, actions: np.ndarray, fr_scheduled_kw: np.ndarray | float) -> Dispatch:
+        """Map the actions of the current tick (no state change)."""
+        self._check_running()
+        t = self.tick
+        return map_actions(
+            actions,
+            self.energy_kwh,
+            fr_scheduled_kw,
+            self.plan.connected[t],
+            self.plan.ticks_to_departure[t],
+            self.plan.pending_target_kwh[t],
+            self.limits,
+            self.period_h,
+        )
+
+    def advance(self, dispatch: Dispatch) -> np.ndarray:
+        """Apply a dispatch of the current tick (eq. ev storage soc); returns E at the next tick."""
+        self._check_running()
+        if not np.array_equal(dispatch.connected, self.connected):
+            raise ValueError("dispatch was not mapped for the current tick of this FleetDay")
+        travel = self.plan.travel_energy_kwh[self.tick]
+        self.energy_kwh = next_energy(self.energy_kwh, dispatch, travel, self.limits, self.period_h)
+        self.tick += 1
+        self._log_departures()
+        return self.energy_kwh.copy()
+
+    def _log_departures(self) -> None:
+        leaving = self.plan.departure_tick == self.tick
+        self.energy_at_departure_kwh[leaving] = self.energy_kwh[leaving]
+
+    def departed(self) -> np.ndarray:
+        """Bool (n,): EVs whose departure has happened so far today."""
+        return self.plan.departure_tick <= self.tick
+
+    def end_target_met(self) -> np.ndarray:
+        """Bool (n,): EVs with an end-of-day target that met it (call when ``done``)."""
+        m = np.isfinite(self.plan.end_target_kwh)
+        return m & (self.energy_kwh >= np.where(m, self.plan.end_target_kwh, 0.0) - TARGET_TOL_KWH)
+
+    def user_satisfaction(self) -> float:
+        """Fraction of today's departures so far that met their energy target."""
+        m = self.departed()
+        return user_satisfaction(self.energy_at_departure_kwh[m], self.plan.departure_target_kwh[m])
