@@ -26,7 +26,7 @@ def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> li
             "tso_wait_s": run["tso_wait_s"],
             "wait_for_subscribers": run["wait_for_subscribers"],
             "wait_for_subscribers_s": run["wait_for_subscribers_s"],
-            "expected_hosts": "",  # comma-separated EV host names (none yet)
+            "expected_hosts": ",".join(str(h) for h in run["external_hosts"]),
         },
         required=True,
         ends_run=True,

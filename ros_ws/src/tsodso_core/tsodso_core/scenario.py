@@ -128,6 +128,12 @@ SCHEMA: dict[str, Field] = {
             default=120.0,
             min=0.0,
         ),
+        external_hosts=Field(
+            list,
+            "names of EV host nodes started outside the launcher whose /ev/dispatch the DSO "
+            "waits for every tick",
+            default=[],
+        ),
         wait_for_subscribers=Field(
             int,
             "subscribers of /dso/grid_state the DSO waits for before tick 0 (e.g. a plotter)",
