@@ -136,3 +136,48 @@ def test_params_file_is_ros_format(tmp_path: Path) -> None:
     assert cmd[-2:] == ["--params-file", str(params)]
     assert cmd[1:4] == ["-u", "-m", "dso_node.node"]
     assert "--ros-args" in cmd and f"__node:={spec.name}" in cmd
+
+
+def test_start_after_waits_for_a_log_line(tmp_path: Path) -> None:
+    marker = tmp_path / "second_started"
+    first = _spec(
+        "tso",
+        """
+        import time
+        print("solving", flush=True)
+        time.sleep(0.5)
+        print("published /tso/day_ahead", flush=True)
+        time.sleep(600)
+    """,
+    )
+    second = _spec(
+        "dso",
+        f"""
+        import pathlib, time
+        pathlib.Path({str(marker)!r}).write_text(str(time.monotonic()))
+        print("dso up", flush=True)
+    """,
+        ends_run=True,
+        start_after=("tso", "published /tso/day_ahead"),
+    )
+    order: list[str] = []
+    sup = Supervisor(
+        [second, first], tmp_path / "params", on_line=lambda n, line: order.append(line)
+    )
+    outcome = sup.run()
+    assert outcome.exit_code == 0, outcome
+    assert order.index("published /tso/day_ahead") < order.index("dso up")
+    assert [c.spec.name for c in sup.children] == ["tso", "dso"]
+
+
+def test_a_node_whose_trigger_never_comes_does_not_end_the_run_early(tmp_path: Path) -> None:
+    quick = _spec("tso", "print('failed to solve', flush=True)", required=False)
+    waiting = _spec("dso", "print('up')", ends_run=True, start_after=("tso", "published"))
+    sup = Supervisor([quick, waiting], tmp_path / "params", on_line=lambda n, line: None)
+
+    import threading
+
+    threading.Timer(1.5, sup.request_stop, args=("test",)).start()
+    outcome = sup.run()
+    assert outcome.exit_code == 130  # still waiting for the trigger when stopped
+    assert [c.spec.name for c in sup.children] == ["tso"]

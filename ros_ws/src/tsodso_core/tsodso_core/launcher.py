@@ -35,6 +35,9 @@ class NodeSpec:
     required: bool = True  # its failure stops the run
     ends_run: bool = False  # its clean exit completes the run
     argv: list[str] | None = None  # explicit command (tests); default: python -m module
+    # Start only once node start_after[0] has logged a line containing start_after[1]
+    # (e.g. the DSO after the TSO published its schedule).
+    start_after: tuple[str, str] | None = None
 
     def command(self, params_file: Path) -> list[str]:
         base = self.argv or [sys.executable, "-u", "-m", self.module]
@@ -142,6 +145,7 @@ class Supervisor:
         self._lines: queue.Queue = queue.Queue()
         self._stop = threading.Event()
         self._stop_reason = ""
+        self._pending: list[tuple[NodeSpec, list[str]]] = []
 
     def commands(self) -> list[tuple[NodeSpec, list[str], Path]]:
         """Write every params file and return (spec, command, params file) per node."""
@@ -160,12 +164,26 @@ class Supervisor:
         """Start all nodes, relay their logs, and return how the run ended (after shutdown)."""
         try:
             for spec, cmd, _ in self.commands():
-                self.children.append(_Child(spec, cmd, self.env, self._lines, self.tail))
+                if spec.start_after is None:
+                    self._start(spec, cmd)
+                else:
+                    self._pending.append((spec, cmd))
             outcome = self._watch()
         finally:
             self.shutdown()
             self._drain()
         return outcome
+
+    def _start(self, spec: NodeSpec, cmd: list[str]) -> None:
+        self.children.append(_Child(spec, cmd, self.env, self._lines, self.tail))
+
+    def _release(self, name: str, line: str) -> None:
+        """Start the pending nodes waiting for this line of node ``name``."""
+        for spec, cmd in list(self._pending):
+            after_node, text = spec.start_after  # type: ignore[misc]
+            if after_node == name and text in line:
+                self._pending.remove((spec, cmd))
+                self._start(spec, cmd)
 
     def _watch(self) -> Outcome:
         while not self._stop.is_set():
@@ -185,7 +203,7 @@ class Supervisor:
                     )
                 if code == 0 and child.spec.ends_run:
                     return Outcome(0, f"node '{child.spec.name}' completed the run")
-            if self.children and all(c.proc.poll() is not None for c in self.children):
+            if not self._pending and all(c.proc.poll() is not None for c in self.children):
                 return Outcome(0, "every node exited")
         return Outcome(130, f"stopped: {self._stop_reason}")
 
@@ -203,6 +221,8 @@ class Supervisor:
                 return
             if line is not None:
                 self.on_line(name, line)
+                if self._pending:
+                    self._release(name, line)
 
     def shutdown(self) -> None:
         """SIGINT every node's process group, then SIGTERM, then SIGKILL after the grace periods."""
