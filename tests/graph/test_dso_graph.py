@@ -89,7 +89,10 @@ def test_dso_day_through_the_launcher(launch, listener: Listener) -> None:
     stamps = [s.header.stamp.sec for s in states]
     assert np.all(np.diff(stamps) == 900)
     assert stamps[0] == int(time.mktime((2016, 12, 7, 0, 0, 0, 0, 0, 0)) - time.timezone)
-    assert listener.clock_s[:n] == sorted(listener.clock_s[:n]) and len(listener.clock_s) >= n
+    # /clock gives the start of every tick (the very first one may precede discovery).
+    assert len(listener.clock_s) >= n - 1
+    assert set(listener.clock_s) <= {float(s) for s in stamps}
+    assert listener.clock_s == sorted(listener.clock_s)
 
     run_dir = run.run_dir()
     with (run_dir / "ticks.csv").open() as f:

@@ -158,7 +158,6 @@ class DsoNode(Node):
                 self._spin_until(executor, start_wall + (tick + 1) * tick_wall_s)
             else:
                 executor.spin_once(timeout_sec=0.0)
-        self._publish_clock(n)
         self.write_summary(complete=True)
 
     def _wait_for_subscribers(self, executor: SingleThreadedExecutor) -> None:

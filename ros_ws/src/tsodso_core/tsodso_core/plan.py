@@ -31,4 +31,12 @@ def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> li
         required=True,
         ends_run=True,
     )
-    return [dso]
+    nodes = [dso]
+    if scenario["tso"]["enabled"]:
+        tso = NodeSpec(
+            name="tso_node", module="tso_node.node", parameters=dict(common), required=True
+        )
+        # The DSO joins once the schedule is latched on /tso/day_ahead (tso_node.node.PUBLISHED).
+        dso.start_after = ("tso_node", "published /tso/day_ahead")
+        nodes.insert(0, tso)
+    return nodes

@@ -105,6 +105,38 @@ SCHEMA: dict[str, Field] = {
             ),
         ),
     ),
+    "tso": _section(
+        "stage 1 transmission system operator",
+        enabled=Field(bool, "start the TSO node (day-ahead FC-UC, /tso/day_ahead)", default=False),
+        case=Field(
+            str,
+            "TSO case YAML (modified 6-bus network), relative to the scenario file",
+            default="../cases/tso_6bus.yaml",
+        ),
+        time_limit_s=Field(
+            float, "time limit of the unit commitment (SCIP)", default=60.0, min=0.1
+        ),
+        mip_gap=Field(
+            float, "relative MIP gap at which the commitment stops", default=1e-3, min=0.0, max=1.0
+        ),
+    ),
+    "ev": _section(
+        "the EV fleet (agents on the scenario's charging stations)",
+        n_ev=Field(int, "simulated EV agents over dso.stations (0 = none)", default=0, min=0),
+        fleet=Field(
+            dict,
+            "fleet distributions (ev_agents.fleet.FleetConfig keys, e.g. cohort_size: vehicles "
+            "each agent stands for at the TSO)",
+            default={},
+            items="ev.fleet",
+        ),
+        kappa_gbp_per_kw_h=Field(
+            float,
+            "penalty κ per kW of scheduled FR not delivered, per hour (eq. reward dso)",
+            default=0.05,
+            min=0.0,
+        ),
+    ),
     "run": _section(
         "how the graph runs",
         pacing=Field(
@@ -154,7 +186,7 @@ SCHEMA: dict[str, Field] = {
 # resolved mapping around the list so far (e.g. the dso section with its feeder).
 ITEM_CHECKS: dict[str, Callable[[Any, dict], None]] = {}
 # Modules whose import registers their hooks (each package checks the items it owns).
-CHECK_MODULES = ("dso_node.scenario_checks",)
+CHECK_MODULES = ("dso_node.scenario_checks", "ev_agents.scenario_fleet")
 
 
 def _type_name(t: type | tuple[type, ...]) -> str:
@@ -298,6 +330,14 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     for dotted, value in (overrides or {}).items():
         _set_dotted(raw, dotted, value, str(path))
     resolved = resolve_scenario(raw, str(path), text)
+    tso = resolved["tso"]
+    if not Path(tso["case"]).is_absolute():
+        tso["case"] = str((path.parent / tso["case"]).resolve())
+    if tso["enabled"] and not Path(tso["case"]).is_file():
+        raise ScenarioError(
+            f"{path}: key 'tso.case': {tso['case']} does not exist; give the "
+            "TSO case YAML (config/cases/tso_6bus.yaml) relative to the scenario"
+        )
     price = resolved["dso"]["substation_price"]
     if price["csv_path"] and not Path(price["csv_path"]).is_absolute():
         # Relative to the scenario file, made absolute so the resolved copy works from anywhere.
