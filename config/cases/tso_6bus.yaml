@@ -9,8 +9,9 @@ network:
   matpower_case: case6ww
   # case6ww was sized for 210 MW of load; the demand below is scaled to a 10 GW peak (about
   # 48x). Each case line stands for this many identical parallel circuits: rateA x 40 and
-  # reactance / 40, so angles stay those of the original case. 40 (a bit less than the demand
-  # scaling) lets the network congest at the peak so that the nodal prices differ.
+  # reactance / 40, so angles stay those of the original case (with the original single
+  # circuits the pi/6 angle limit makes the 10 GW day infeasible). 40, a bit less than the
+  # demand scaling; on 2016-12-15 no line congests and the LMPs are equal at all buses.
   parallel_circuits: 40.0
   # Bound on the angle difference across every line (eq. voltage range): the paper cites the
   # realistic range [-pi/6, pi/6] rad (Coffrin et al.).
