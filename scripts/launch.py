@@ -100,6 +100,14 @@ def overrides_from(args: argparse.Namespace) -> dict:
     return out
 
 
+def finalize(run_dir: Path, scenario: dict) -> None:
+    """Post-run report from the run folder: EV revenues, satisfaction, frequency, figures."""
+    if scenario["ev"]["n_ev"] > 0 and (run_dir / "ev.csv").exists():
+        from ev_agents.report import finalize_run
+
+        finalize_run(run_dir, float(scenario["ev"]["fleet"].get("cohort_size", 1.0)))
+
+
 def print_summary(run_dir: Path) -> None:
     path = run_dir / "summary.json"
     if not path.exists():
@@ -177,7 +185,8 @@ def supervise(supervisor, run_dir: Path, scenario: dict, verbose: bool) -> int:
             print(f"  [{outcome.failed_node}] {line}", file=sys.stderr)
     elif outcome.exit_code != 0:
         print(f"launch.py: {outcome.message}; every node was shut down", file=sys.stderr)
-    else:
+    if not outcome.failed_node:
+        finalize(run_dir, scenario)
         print_summary(run_dir)
     print(run_dir)
     return outcome.exit_code

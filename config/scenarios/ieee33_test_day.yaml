@@ -1,4 +1,5 @@
-# The paper's stage-2 setting (Sec. V.A): modified IEEE 33-bus feeder, one December test day.
+# The paper's two-stage setting (Sec. V.A): modified 6-bus transmission network (TSO), modified
+# IEEE 33-bus feeder (DSO) and 120 EVs on two charging-station groups, one December test day.
 # Every modification of the case is written here (line data is not altered). Sizes and reasons:
 # see dso_node.distflow.default_setup. Demand/PV: SimBench 2016 15-min profiles (the paper used
 # Ausgrid data), case loads as each bus's peak.
@@ -26,8 +27,22 @@ dso:
     - {name: office, kind: office, bus: 3}
     - {name: home, kind: home, bus: 13}
   substation_price:
-    source: constant       # constant | csv | tso
-    gbp_per_kwh: 0.12
+    source: tso            # the LMP of the TSO bus feeding the DSO (constant | csv | tso)
+tso:
+  enabled: true
+  case: ../cases/tso_6bus.yaml
+  time_limit_s: 30.0       # unit commitment (SCIP); the incumbent is flagged if it is reached
+  mip_gap: 0.01
+ev:
+  n_ev: 120                # the paper's 120 EVs, split evenly over the two station groups
+  fleet:
+    # Each simulated EV stands for 50 identical vehicles at the TSO: transmission bus 6 serves
+    # 50 copies of this feeder and fleet, of which the DSO simulates one (6,000 EVs, ~50 MW of
+    # FR at most, the order of the paper's 56 MW).
+    cohort_size: 50
+  hosts: per_station       # one EV host node per charging-station group
+  policy: rule:price_following
+  kappa_gbp_per_kw_h: 0.05 # penalty per kW of scheduled FR not held, per hour (eq. reward dso)
 run:
   pacing: fast
   dispatch_deadline_s: 5.0

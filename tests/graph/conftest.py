@@ -74,6 +74,11 @@ class Launch:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(self.proc.pid, signal.SIGKILL)
 
+    def run_dir_guess(self) -> Path:
+        """The run folder while the run is going (the only folder under out_dir)."""
+        [path] = [p for p in self.out_dir.iterdir() if p.is_dir()]
+        return path
+
     def run_dir(self) -> Path:
         lines = [line for line in self.output.strip().splitlines() if line.strip()]
         assert lines, "launch.py printed nothing"

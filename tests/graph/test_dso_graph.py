@@ -13,7 +13,7 @@ import yaml
 from graphutil import REPO, processes_mentioning, wait_until
 
 pytestmark = pytest.mark.graph
-SCENARIO = REPO / "config" / "scenarios" / "ieee33_test_day.yaml"
+SCENARIO = REPO / "config" / "scenarios" / "ieee33_dso_only.yaml"
 
 
 class Listener:

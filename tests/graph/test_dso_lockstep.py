@@ -14,7 +14,7 @@ import pytest
 from graphutil import REPO, wait_until
 
 pytestmark = pytest.mark.graph
-SCENARIO = REPO / "config" / "scenarios" / "ieee33_test_day.yaml"
+SCENARIO = REPO / "config" / "scenarios" / "ieee33_dso_only.yaml"
 DAY_START_S = calendar.timegm((2016, 12, 7, 0, 0, 0))
 LMP = 40.0 + 0.5 * np.arange(96)[:, None] + np.arange(6)[None, :]  # GBP/MWh [period x bus]
 

@@ -17,8 +17,9 @@ DEFAULT = REPO / "config" / "scenarios" / "default.yaml"
 
 
 def _write(tmp_path: Path, text: str) -> Path:
+    """Write a scenario into tmp_path; its relative case path still points at config/cases."""
     path = tmp_path / "s.yaml"
-    path.write_text(text)
+    path.write_text(text.replace("../cases/", f"{REPO}/config/cases/"))
     return path
 
 

@@ -79,6 +79,11 @@ PARAMETERS = {
         "",
         "comma-separated EV host names whose dispatch each tick waits for",
     ),
+    "host_wait_s": (
+        ParameterType.PARAMETER_DOUBLE,
+        120.0,
+        "longest wait before tick 0 for the expected hosts to come up",
+    ),
     "wait_for_subscribers": (
         ParameterType.PARAMETER_INTEGER,
         0,
@@ -137,6 +142,7 @@ class DsoNode(Node):
     def run_day(self, executor: SingleThreadedExecutor) -> None:
         """Step every tick in lockstep; returns after the last tick's state is published."""
         self._wait_for_subscribers(executor)
+        self._wait_for_hosts(executor)
         prices = self.prices if self.prices is not None else self._tso_prices(executor)
         n = self.model.n_ticks
         start_wall = time.monotonic()
@@ -165,6 +171,20 @@ class DsoNode(Node):
         deadline = time.monotonic() + float(self.p["wait_for_subscribers_s"])
         while self.state_pub.get_subscription_count() < want and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
+
+    def _wait_for_hosts(self, executor: SingleThreadedExecutor) -> None:
+        """Before tick 0, wait (up to host_wait_s) until every expected host publishes."""
+        deadline = time.monotonic() + float(self.p["host_wait_s"])
+        while (
+            self.count_publishers("/ev/dispatch") < len(self.hosts) and time.monotonic() < deadline
+        ):
+            executor.spin_once(timeout_sec=0.05)
+        have = self.count_publishers("/ev/dispatch")
+        if have < len(self.hosts):
+            self.get_logger().warning(
+                f"only {have} of {len(self.hosts)} EV hosts are up after "
+                f"{self.p['host_wait_s']} s; starting anyway"
+            )
 
     def _tso_prices(self, executor: SingleThreadedExecutor) -> np.ndarray:
         deadline = time.monotonic() + float(self.p["tso_wait_s"])

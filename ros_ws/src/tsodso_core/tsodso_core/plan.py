@@ -31,7 +31,9 @@ def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> li
         required=True,
         ends_run=True,
     )
-    nodes = [dso]
+    nodes = [dso, *_ev_hosts(scenario, common)]
+    hosts = [n.name for n in nodes[1:]] + [str(h) for h in run["external_hosts"]]
+    dso.parameters["expected_hosts"] = ",".join(hosts)
     if scenario["tso"]["enabled"]:
         tso = NodeSpec(
             name="tso_node", module="tso_node.node", parameters=dict(common), required=True
@@ -40,3 +42,35 @@ def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> li
         dso.start_after = ("tso_node", "published /tso/day_ahead")
         nodes.insert(0, tso)
     return nodes
+
+
+def _ev_hosts(scenario: dict[str, Any], common: dict[str, Any]) -> list[NodeSpec]:
+    """EV host nodes: one per charging-station group (or per EV); optional, so a dead host
+    leaves the run going (the DSO treats its EVs as idle until it rejoins)."""
+    ev = scenario["ev"]
+    if ev["n_ev"] == 0:
+        return []
+    base = {**common, "policy_path": ev["policy"], "policy_dir": ev["policy_dir"]}
+    stations = [s["name"] for s in scenario["dso"]["stations"]]
+    if ev["hosts"] == "per_station":
+        return [
+            NodeSpec(
+                name=f"ev_host_{s}",
+                module="ev_agents.node",
+                parameters={**base, "stations": s},
+                required=False,
+            )
+            for s in stations
+        ]
+    from ev_agents.scenario_fleet import fleet_from_scenario
+
+    fleet = fleet_from_scenario(scenario)
+    return [
+        NodeSpec(
+            name=f"ev_host_{ev_id}",
+            module="ev_agents.node",
+            parameters={**base, "stations": ",".join(stations), "ev_ids": ev_id},
+            required=False,
+        )
+        for ev_id in fleet.agent_ids
+    ]

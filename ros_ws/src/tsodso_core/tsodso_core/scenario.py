@@ -114,10 +114,10 @@ SCHEMA: dict[str, Field] = {
             default="../cases/tso_6bus.yaml",
         ),
         time_limit_s=Field(
-            float, "time limit of the unit commitment (SCIP)", default=60.0, min=0.1
+            float, "time limit of the unit commitment (SCIP)", default=30.0, min=0.1
         ),
         mip_gap=Field(
-            float, "relative MIP gap at which the commitment stops", default=1e-3, min=0.0, max=1.0
+            float, "relative MIP gap at which the commitment stops", default=0.01, min=0.0, max=1.0
         ),
     ),
     "ev": _section(
@@ -129,6 +129,23 @@ SCHEMA: dict[str, Field] = {
             "each agent stands for at the TSO)",
             default={},
             items="ev.fleet",
+        ),
+        hosts=Field(
+            str,
+            "EV host nodes: one per charging-station group, or one per EV (small fleets)",
+            default="per_station",
+            choices=("per_station", "per_ev"),
+        ),
+        policy=Field(
+            str,
+            "live policy of every host: rule:price_following, rule:uncoordinated, or a "
+            "checkpoint file inside ev.policy_dir",
+            default="rule:price_following",
+        ),
+        policy_dir=Field(
+            str,
+            "the only folder checkpoints may be loaded from, relative to the scenario file",
+            default="../../policies",
         ),
         kappa_gbp_per_kw_h=Field(
             float,
@@ -338,6 +355,9 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
             f"{path}: key 'tso.case': {tso['case']} does not exist; give the "
             "TSO case YAML (config/cases/tso_6bus.yaml) relative to the scenario"
         )
+    ev = resolved["ev"]
+    if not Path(ev["policy_dir"]).is_absolute():
+        ev["policy_dir"] = str((path.parent / ev["policy_dir"]).resolve())
     price = resolved["dso"]["substation_price"]
     if price["csv_path"] and not Path(price["csv_path"]).is_absolute():
         # Relative to the scenario file, made absolute so the resolved copy works from anywhere.

@@ -1,0 +1,34 @@
+# Stage 2 grid alone: the modified IEEE 33-bus feeder of ieee33_test_day.yaml with no TSO and no
+# EVs; the substation buys at a constant price. For grid studies and the DSO's own tests.
+# Every modification of the case is written here (line data is not altered). Sizes and reasons:
+# see dso_node.distflow.default_setup. Demand/PV: SimBench 2016 15-min profiles (the paper used
+# Ausgrid data), case loads as each bus's peak.
+name: ieee33_dso_only
+seed: 7
+day: 2016-12-07            # a Wednesday of the December test month
+n_ticks: 96                # 15-minute ticks from midnight
+dso:
+  feeder: ieee33           # pandapower.networks.case33bw (Baran & Wu), 12.66 kV
+  load_scale: 1.0
+  settings:
+    v_min_pu: 0.95
+    v_max_pu: 1.05
+    v_root_pu: 1.0
+    epsilon_gd: 0.05       # price of substation kvarh relative to lambda^T (assumption)
+  pv_units:                # about 43 % of the 3.7 MW peak: "high PV penetration"
+    - {bus: 3, installed_kw: 500.0, inverter_kva: 550.0, profile: PV1}
+    - {bus: 14, installed_kw: 300.0, inverter_kva: 330.0, profile: PV2}
+    - {bus: 25, installed_kw: 400.0, inverter_kva: 440.0, profile: PV3}
+    - {bus: 30, installed_kw: 400.0, inverter_kva: 440.0, profile: PV4}
+  dg_units:                # a 500 kW diesel genset at bus 17 (the paper's DG bus)
+    - {name: diesel, bus: 17, p_min_kw: 0.0, p_max_kw: 500.0, s_max_kva: 625.0,
+       min_power_factor: 0.8, cost_p_gbp_per_kwh: 0.25, cost_q_gbp_per_kvarh: 0.01}
+  stations:                # the paper's two charging-station groups
+    - {name: office, kind: office, bus: 3}
+    - {name: home, kind: home, bus: 13}
+  substation_price:
+    source: constant       # constant | csv | tso
+    gbp_per_kwh: 0.12
+run:
+  pacing: fast
+  dispatch_deadline_s: 5.0

@@ -1,0 +1,104 @@
+"""Stage 1 for a scenario: the fleet's forecast, the day-ahead solve, and its ROS message fields.
+
+Pure (no rclpy): the TSO node, the EV environment's schedule cache and the tests share it.
+Scaling (the same in both stages): each simulated EV agent stands for ``ev.fleet.cohort_size``
+vehicles at the TSO; equivalently, the transmission bus of the DSO serves ``cohort_size``
+identical copies of the simulated feeder and its fleet, of which the DSO simulates one.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tso_node.case import TsoCase, load_tso_case
+from tso_node.fcuc import DayAheadResult, solve_day_ahead
+from tsodso_core.ev_forecast import EvFleetForecast
+
+
+@dataclass
+class DayAheadPlanner:
+    """Builds the TSO's inputs from a resolved scenario and solves any day of 2016."""
+
+    scenario: dict[str, Any]
+    case: TsoCase
+    time_limit_s: float
+    mip_gap: float
+
+    @classmethod
+    def from_scenario(cls, scenario: dict[str, Any]) -> DayAheadPlanner:
+        tso = scenario["tso"]
+        return cls(scenario, load_tso_case(tso["case"]), tso["time_limit_s"], tso["mip_gap"])
+
+    def forecast(self, day: dt.date) -> EvFleetForecast:
+        """The fleet's plug-in pattern and limits on ``day`` (the same draw the EV hosts use)."""
+        from ev_agents.scenario_fleet import fleet_from_scenario
+
+        fleet = fleet_from_scenario(self.scenario)
+        return fleet.forecast(fleet.day(day))
+
+    def solve(self, day: dt.date | None = None) -> DayAheadResult:
+        """Commitment (SCIP) then pricing (Clarabel) of ``day`` (default: the scenario's)."""
+        day = day or self.scenario["day"]
+        # No end-of-day energy condition: office EVs are away at midnight by construction of
+        # the fleet's mobility model (ev_agents.fleet), so "end >= initial" cannot hold for them.
+        return solve_day_ahead(
+            self.case,
+            self.forecast(day),
+            day,
+            time_limit_s=self.time_limit_s,
+            mip_gap=self.mip_gap,
+            ev_end_at_least_initial=False,
+        )
+
+
+def message_fields(result: DayAheadResult, scenario_name: str) -> dict[str, Any]:
+    """The fields of ``tsodso_msgs/DayAheadSchedule`` for ``result`` (matrices flattened)."""
+    flat = {
+        name: np.ascontiguousarray(getattr(result, name), dtype=float).ravel()
+        for name in ("lmp_gbp_per_mwh", "gen_mw", "gen_reserve_mw", "ev_reserve_kw")
+    }
+    return {
+        "scenario": scenario_name,
+        "day": result.day,
+        "period_s": float(result.period_s),
+        "n_periods": int(result.n_periods),
+        "bus_names": list(result.bus_names),
+        "dso_bus_index": int(result.dso_bus_index),
+        "fr_price_gbp_per_mw_h": np.asarray(result.fr_price_gbp_per_mw_h, dtype=float),
+        "inertia_mws": np.asarray(result.inertia_mws, dtype=float),
+        "unit_names": list(result.unit_names),
+        "commitment": np.asarray(result.commitment, dtype=np.uint8).ravel().tolist(),
+        "ev_reserve_mw": np.asarray(result.ev_reserve_mw, dtype=float),
+        "ev_agent_ids": list(result.ev_agent_ids),
+        "largest_loss_mw": float(result.largest_loss_mw),
+        "f0_hz": float(result.f0_hz),
+        "max_deviation_hz": float(result.max_deviation_hz),
+        "rocof_limit_hz_per_s": float(result.rocof_limit_hz_per_s),
+        "t_gen_s": float(result.t_gen_s),
+        "t_ev_s": float(result.t_ev_s),
+        "commitment_status": str(result.commitment_status),
+        "mip_gap": float(result.mip_gap),
+        "time_limit_reached": bool(result.time_limit_reached),
+        "pricing_status": str(result.pricing_status),
+        "commitment_solve_s": float(result.commitment_solve_s),
+        "pricing_solve_s": float(result.pricing_solve_s),
+        **flat,
+    }
+
+
+def summary_lines(result: DayAheadResult) -> list[str]:
+    """A few lines for the run summary: prices, FR price, commitment and solver figures."""
+    lmp = np.asarray(result.lmp_gbp_per_mwh)
+    fr = np.asarray(result.fr_price_gbp_per_mw_h)
+    flag = " (time limit: incumbent)" if result.time_limit_reached else ""
+    return [
+        f"TSO day-ahead {result.day}: commitment {result.commitment_status}{flag}, "
+        f"gap {result.mip_gap:.2e}, {result.commitment_solve_s:.1f} s; pricing "
+        f"{result.pricing_status}, {result.pricing_solve_s:.2f} s",
+        f"  LMP {lmp.min():.1f} .. {lmp.max():.1f} GBP/MWh, λFR {fr.min():.2f} .. {fr.max():.2f} "
+        f"GBP/MW/h, EV reserve up to {np.max(result.ev_reserve_mw):.1f} MW",
+    ]

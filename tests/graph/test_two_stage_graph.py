@@ -1,0 +1,240 @@
+"""The whole two-stage graph through the launcher: TSO → DSO → EV hosts, over DDS.
+
+One paced run exercises, in order: the DSO joining after the TSO latched its schedule and buying
+at its LMP; every tick dispatched by every host; policy files refused (outside the policy
+directory, wrong observation layout) with the old policy still live; a swap through
+``~/load_policy`` and one through the ``policy_path`` parameter, each changing the hash from the
+next tick with no tick missed; a host killed mid-run, the DSO going on, and the restarted host
+rejoining at the current tick.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from graphutil import REPO, processes_mentioning, wait_until
+
+pytestmark = pytest.mark.graph
+SCENARIO = REPO / "config" / "scenarios" / "ieee33_test_day.yaml"
+N_TICKS = 40
+
+
+def _policies(folder: Path) -> tuple[Path, Path]:
+    """A valid checkpoint (randomly initialised, the live layout) and one of the wrong layout."""
+    from ev_agents.policy import PAPER_OBS_LAYOUT, ActorCritic, save_policy
+
+    folder.mkdir()
+    good, bad = folder / "random_init.pt", folder / "paper_layout.pt"
+    meta = {"scenario": "test", "training_command": "none: random initialisation (test)"}
+    save_policy(good, ActorCritic(seed=3), meta)
+    save_policy(bad, ActorCritic(obs_layout=PAPER_OBS_LAYOUT, seed=3), meta)
+    return good, bad
+
+
+class Peer:
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
+
+        rclpy.init()
+        self.rclpy = rclpy
+        self.node = rclpy.create_node("two_stage_test_peer")
+        reliable = QoSProfile(
+            depth=200, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+        )
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self.states: list = []
+        self.dispatch: list = []
+        self.schedule: list = []
+        self.node.create_subscription(GridState, "/dso/grid_state", self.states.append, reliable)
+        self.node.create_subscription(EvDispatch, "/ev/dispatch", self.dispatch.append, reliable)
+        self.node.create_subscription(
+            DayAheadSchedule, "/tso/day_ahead", self.schedule.append, latched
+        )
+
+    def spin(self) -> None:
+        self.rclpy.spin_once(self.node, timeout_sec=0.05)
+
+    def tick(self) -> int:
+        return self.states[-1].tick if self.states else -1
+
+    def call(self, srv_type, name: str, request, timeout_s: float = 20.0):
+        client = self.node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=timeout_s), f"{name} not available"
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout_s
+        while not future.done() and time.monotonic() < deadline:
+            self.spin()
+        assert future.done(), f"{name} did not answer"
+        self.node.destroy_client(client)
+        return future.result()
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+@pytest.fixture
+def peer(ros_domain: int):
+    p = Peer()
+    yield p
+    p.close()
+
+
+def _hashes(dispatch: list, host: str) -> dict[int, str]:
+    return {int(m.tick): m.policy_sha256 for m in dispatch if m.host == host}
+
+
+def test_two_stage_day_with_policy_swaps_and_a_host_restart(
+    launch, peer: Peer, tmp_path: Path
+) -> None:
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    from tsodso_msgs.srv import LoadPolicy
+
+    good, bad = _policies(tmp_path / "policies")
+    outside = tmp_path / "elsewhere.pt"
+    outside.write_bytes(good.read_bytes())
+    run = launch(
+        str(SCENARIO),
+        "--ticks",
+        str(N_TICKS),
+        "--pacing",
+        "realtime",
+        "--rtf",
+        "900",
+        "--set",
+        "ev.n_ev=24",
+        "--set",
+        "ev.fleet.cohort_size=250",  # the TSO sees the default 6,000 vehicles
+        "--set",
+        "tso.time_limit_s=60",
+        "--set",
+        "tso.mip_gap=0.05",
+        "--set",
+        f"ev.policy_dir={tmp_path / 'policies'}",
+        "--set",
+        "run.dispatch_deadline_s=0.4",
+        "--set",
+        "run.wait_for_subscribers=3",  # the two hosts and this test
+    )
+    restarted = None
+    try:
+        assert wait_until(
+            lambda: peer.tick() >= 2 or run.proc.poll() is not None, 240, peer.spin
+        ), run.output
+        if run.proc.poll() is not None:
+            run.wait(10)
+            pytest.fail(f"the launcher ended early:\n{run.output}")
+        # Refused: outside the policy directory, and a checkpoint of another observation layout.
+        for path, why in ((outside, "outside the policy directory"), (bad, "layout")):
+            reply = peer.call(
+                LoadPolicy, "/ev_host_home/load_policy", LoadPolicy.Request(path=str(path))
+            )
+            assert not reply.success and why in reply.message, reply.message
+        old_sha = _hashes(peer.dispatch, "ev_host_home")[0]
+        assert reply.policy_sha256 == old_sha  # the old policy is still the live one
+        # Swap through the service ...
+        reply = peer.call(
+            LoadPolicy, "/ev_host_home/load_policy", LoadPolicy.Request(path=good.name)
+        )
+        assert reply.success, reply.message
+        swapped_at = peer.tick()
+        new_sha = reply.policy_sha256
+        assert new_sha != old_sha
+        # ... and through the policy_path parameter of the other host.
+        param = Parameter(
+            name="policy_path",
+            value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(good)),
+        )
+        result = peer.call(
+            SetParameters,
+            "/ev_host_office/set_parameters",
+            SetParameters.Request(parameters=[param]),
+        )
+        assert result.results[0].successful, result.results[0].reason
+        param_at = peer.tick()
+        # Kill the office host (its whole process group) and check the DSO goes on.
+        assert wait_until(lambda: peer.tick() >= param_at + 3, 60, peer.spin)
+        params_file = run.run_dir_guess() / "params" / "ev_host_office.params.yaml"
+        [pid] = processes_mentioning("__node:=ev_host_office")
+        os.killpg(os.getpgid(pid), signal.SIGKILL)
+        killed_at = peer.tick()
+        assert wait_until(lambda: peer.tick() >= killed_at + 3, 60, peer.spin)
+        assert peer.states[-1].n_ev_missing >= 1
+        restarted = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "ev_agents.node",
+                "--ros-args",
+                "-r",
+                "__node:=ev_host_office",
+                "--params-file",
+                str(params_file),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
+        assert run.wait(240) == 0, run.output
+    finally:
+        if restarted is not None and restarted.poll() is None:
+            os.killpg(restarted.pid, signal.SIGINT)
+            restarted.wait(20)
+    end = time.monotonic() + 2
+    while time.monotonic() < end:
+        peer.spin()
+
+    # Stage 1 → stage 2: the DSO bought at the latched schedule's LMP of its bus.
+    [sched] = peer.schedule[-1:]
+    lmp = np.asarray(sched.lmp_gbp_per_mwh).reshape(-1, len(sched.bus_names))
+    assert [s.tick for s in peer.states] == list(range(N_TICKS))
+    for s in peer.states:
+        assert s.substation_price_gbp_per_kwh == pytest.approx(
+            lmp[s.tick, sched.dso_bus_index] / 1000.0
+        )
+    home = _hashes(peer.dispatch, "ev_host_home")
+    office = _hashes(peer.dispatch, "ev_host_office")
+    # The home host dispatched every tick; its hash changed once, right after the swap.
+    assert sorted(home) == list(range(N_TICKS))
+    switch = min(t for t, h in home.items() if h == new_sha)
+    assert all(h == old_sha for t, h in home.items() if t < switch)
+    assert all(h == new_sha for t, h in home.items() if t >= switch)
+    assert swapped_at <= switch <= swapped_at + 2
+    # The office host swapped by parameter, died, and came back for the last ticks.
+    assert office[param_at + 2] == new_sha
+    missing = [t for t in range(N_TICKS) if t not in office]
+    assert missing and missing[0] > killed_at - 2 and max(office) == N_TICKS - 1
+    assert [s.n_ev_missing for s in peer.states if s.tick in missing][1:] == [1] * (
+        len(missing) - 1
+    )
+    assert "rejoined at tick" in restarted.stdout.read()
+    # The run folder: day_ahead.json, ev.csv rows for every dispatched tick, the report.
+    run_dir = run.run_dir()
+    day = json.loads((run_dir / "day_ahead.json").read_text())
+    assert len(day["periods"]) == 96 and len(day["ev_agent_ids"]) == 24
+    ev = pd.read_csv(run_dir / "ev.csv")
+    assert set(ev["ev_id"]) == set(day["ev_agent_ids"]) and len(ev["ev_id"].unique()) == 24
+    assert (ev.groupby("tick")["ev_id"].count() <= 24).all()
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["dso"]["n_ticks"] == N_TICKS and "revenue" in summary["ev"]
+    for name in ("tso_prices", "tso_commitment", "ev_schedule", "f_v_profile"):
+        assert (run_dir / "figures" / f"{name}.png").stat().st_size > 10_000
