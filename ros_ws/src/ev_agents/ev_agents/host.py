@@ -1,0 +1,346 @@
+"""One EV host: the EVs of some charging-station groups, acting with one live policy per tick.
+
+Pure (no rclpy). The semantics are those of :class:`ev_agents.env.VectorEnvCore`, so a policy
+trained offline behaves the same in the live graph: at tick t an EV observes the P/Q-LMPs of its
+bus settled at tick t−1 (at tick 0: a base solve of tick 0 without EVs), λ^FR and R̃ of tick t
+(eq. observation); its reward uses the LMPs settled at tick t (eq. reward dso).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import fcntl
+import hashlib
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dso_node.day import DsoDay, substation_prices, tick_time
+from ev_agents.dispatch import TARGET_TOL_KWH, Dispatch, FleetDay, RewardBreakdown, reward
+from ev_agents.fleet import TICK_H
+from ev_agents.policy import (
+    OBS_LAYOUT,
+    PolicyFileError,
+    build_observations,
+    load_policy,
+    make_rule_policy,
+    policy_sha256,
+)
+from ev_agents.scenario_fleet import fleet_from_scenario
+
+RULE_PREFIX = "rule:"
+EV_COLUMNS = (
+    "tick",
+    "time",
+    "ev_id",
+    "station",
+    "bus",
+    "connected",
+    "energy_kwh",
+    "e_min_kwh",
+    "e_max_kwh",
+    "p_max_kw",
+    "s_max_kva",
+    "p_kw",
+    "q_kvar",
+    "fr_kw",
+    "fr_scheduled_kw",
+    "p_lmp_gbp_per_kwh",
+    "q_lmp_gbp_per_kvarh",
+    "fr_price_gbp_per_kw_h",
+    "reward_gbp",
+    "fr_revenue_gbp",
+    "penalty_gbp",
+    "p_cost_gbp",
+    "q_revenue_gbp",
+    "host",
+    "policy_sha256",
+)
+
+
+class PolicyRefusedError(ValueError):
+    """A policy file that may not or cannot run in this host; the old policy stays live."""
+
+
+@dataclass(frozen=True)
+class HostSchedule:
+    """The day-ahead signals of this host's EVs: λ^FR per kW (T,) and R̃ per EV (T, n)."""
+
+    fr_price_gbp_per_kw_h: np.ndarray
+    fr_scheduled_kw: np.ndarray
+
+    @classmethod
+    def none(cls, n_ticks: int, n: int) -> HostSchedule:
+        """Without a TSO there is no FR market: λ^FR = 0 and nothing scheduled."""
+        return cls(np.zeros(n_ticks), np.zeros((n_ticks, n)))
+
+    @classmethod
+    def from_message(
+        cls,
+        agent_ids: Sequence[str],
+        n_periods: int,
+        fr_price_gbp_per_mw_h: Sequence[float],
+        ev_reserve_kw: Sequence[float],
+        my_ids: Sequence[str],
+    ) -> HostSchedule:
+        """Pick this host's agents out of a ``DayAheadSchedule``'s flattened fields."""
+        reserve = np.asarray(ev_reserve_kw, dtype=float).reshape(n_periods, len(agent_ids))
+        col = {a: j for j, a in enumerate(agent_ids)}
+        missing = [a for a in my_ids if a not in col]
+        if missing:
+            raise ValueError(
+                f"the TSO schedule has no reserve for EVs {missing[:5]}: TSO and "
+                "host were started from different fleets (same scenario needed)"
+            )
+        return cls(
+            np.asarray(fr_price_gbp_per_mw_h, dtype=float) / 1000.0,
+            reserve[:, [col[a] for a in my_ids]],
+        )
+
+
+def rule_sha256(name: str) -> str:
+    """Hash standing for a built-in rule policy (no file): sha256 of ``rule:<name>``."""
+    return hashlib.sha256(f"{RULE_PREFIX}{name}".encode()).hexdigest()
+
+
+def load_checked_policy(spec: str, policy_dir: Path) -> tuple[Any, str]:
+    """A policy from ``rule:<name>`` or a checkpoint inside ``policy_dir``, with its hash."""
+    if spec.startswith(RULE_PREFIX):
+        name = spec[len(RULE_PREFIX) :]
+        try:
+            return make_rule_policy(name), rule_sha256(name)
+        except ValueError as exc:
+            raise PolicyRefusedError(str(exc)) from None
+    root = policy_dir.resolve()
+    path = Path(spec)
+    path = (path if path.is_absolute() else root / path).resolve()
+    if not path.is_relative_to(root):
+        raise PolicyRefusedError(
+            f"{spec} is outside the policy directory {root}: copy the "
+            "checkpoint into it (only files there may be loaded)"
+        )
+    if not path.is_file():
+        raise PolicyRefusedError(f"{path} does not exist: give a checkpoint file in {root}")
+    try:
+        policy = load_policy(path, expected_obs_layout=OBS_LAYOUT)
+    except PolicyFileError as exc:
+        raise PolicyRefusedError(str(exc)) from None
+    return policy, policy_sha256(path)
+
+
+class EvHost:
+    """The EVs of the given stations for one day, stepped tick by tick by the node."""
+
+    def __init__(
+        self,
+        scenario: dict[str, Any],
+        stations: Sequence[str],
+        host_name: str,
+        ev_ids: Sequence[str] = (),
+    ) -> None:
+        self.scenario = scenario
+        self.host = host_name
+        self.day: dt.date = scenario["day"]
+        self.n_ticks: int = scenario["n_ticks"]
+        fleet = fleet_from_scenario(scenario)
+        idx = (
+            np.concatenate([fleet.station_indices(s) for s in stations])
+            if stations
+            else np.arange(fleet.n)
+        )
+        if ev_ids:
+            unknown = sorted(set(ev_ids) - {fleet.agent_ids[i] for i in idx})
+            if unknown:
+                raise ValueError(f"EVs {unknown[:5]} are not at stations {list(stations)}")
+            idx = np.array([i for i in idx if fleet.agent_ids[i] in set(ev_ids)], dtype=int)
+        self.idx = np.sort(idx)
+        self.ev_ids = [fleet.agent_ids[i] for i in self.idx]
+        self.station = [fleet.stations[fleet.station_index[i]].name for i in self.idx]
+        self.bus = np.asarray(fleet.bus)[self.idx].astype(int)
+        self.limits = fleet.limits.select(self.idx)
+        self.fleet_day = FleetDay(self.limits, fleet.day(self.day).select(self.idx))
+        self.kappa = float(scenario["ev"]["kappa_gbp_per_kw_h"])
+        self.schedule = HostSchedule.none(self.n_ticks, len(self.idx))
+        self._dso = DsoDay(scenario)
+        self._bus_index = np.array([self._dso.feeder.bus_index(int(b)) for b in self.bus])
+        self._lmp_p = self._lmp_q = np.zeros(len(self.idx))
+        self.pending: Dispatch | None = None
+
+    @property
+    def n(self) -> int:
+        return len(self.idx)
+
+    @property
+    def tick(self) -> int:
+        return self.fleet_day.tick
+
+    def start(self, substation_price_gbp_per_kwh: float | None) -> None:
+        """Observe tick 0 from a base solve without EVs (as the environment does)."""
+        if substation_price_gbp_per_kwh is None:
+            substation_price_gbp_per_kwh = float(substation_prices(self.scenario, 1)[0])
+        base = self._dso.solve_tick(0, substation_price_gbp_per_kwh)
+        self.observe_grid(base.p_lmp_gbp_per_kwh, base.q_lmp_gbp_per_kvarh)
+
+    def observe_grid(self, p_lmp_by_bus: Sequence[float], q_lmp_by_bus: Sequence[float]) -> None:
+        """Remember the settled LMPs (arrays over all feeder buses) at this host's EV buses."""
+        self._lmp_p = np.asarray(p_lmp_by_bus, dtype=float)[self._bus_index]
+        self._lmp_q = np.asarray(q_lmp_by_bus, dtype=float)[self._bus_index]
+
+    def observations(self) -> np.ndarray:
+        """o_t of every EV (policy.OBS_LAYOUT), shape (n, obs_dim)."""
+        t = self.tick
+        feats: dict[str, Any] = self.fleet_day.features()
+        feats["fr_price_gbp_per_kw_h"] = float(self.schedule.fr_price_gbp_per_kw_h[t])
+        feats["fr_scheduled_kw"] = self.schedule.fr_scheduled_kw[t] * feats["connected"]
+        feats["lmp_p_gbp_per_kwh"] = self._lmp_p
+        feats["lmp_q_gbp_per_kvarh"] = self._lmp_q
+        return build_observations(feats, self.n, OBS_LAYOUT)
+
+    def act(self, policy: Any, generator: Any = None) -> Dispatch:
+        """Map the live policy's actions for the current tick; kept until :meth:`settle`."""
+        actions = policy.act(self.observations(), deterministic=True, generator=generator)
+        self.pending = self.fleet_day.dispatch(actions, self.schedule.fr_scheduled_kw[self.tick])
+        return self.pending
+
+    def settle(
+        self, p_lmp_by_bus: Sequence[float], q_lmp_by_bus: Sequence[float]
+    ) -> tuple[Dispatch, RewardBreakdown, np.ndarray]:
+        """The DSO settled the tick: reward at the settled LMPs, advance energy.
+
+        Returns the dispatch, its reward and the energy at the start of the settled tick.
+        """
+        if self.pending is None:
+            raise RuntimeError("settle() without act() for this tick")
+        t, d = self.tick, self.pending
+        self.observe_grid(p_lmp_by_bus, q_lmp_by_bus)
+        rw = reward(
+            d,
+            self._lmp_p,
+            self._lmp_q,
+            float(self.schedule.fr_price_gbp_per_kw_h[t]),
+            self.kappa,
+            TICK_H,
+        )
+        energy = self.fleet_day.energy_kwh.copy()
+        self.fleet_day.advance(d)
+        self.pending = None
+        return d, rw, energy
+
+    def idle_until(self, tick: int) -> int:
+        """Advance idle (P = Q = R = 0; travel still consumes) to ``tick``; returns ticks skipped.
+
+        Used when the host rejoins after a restart: the DSO treated its EVs as idle meanwhile.
+        """
+        skipped = 0
+        while self.tick < min(tick, self.n_ticks):
+            zeros = np.zeros(self.n)
+            idle = Dispatch(
+                zeros, zeros, zeros, zeros, zeros, zeros, zeros, self.fleet_day.connected.copy()
+            )
+            self.fleet_day.advance(idle)
+            skipped += 1
+        self.pending = None
+        return skipped
+
+    def rows(
+        self, tick: int, d: Dispatch, rw: RewardBreakdown, energy: np.ndarray, policy_sha: str
+    ) -> list[list[Any]]:
+        """Rows of ev.csv for a settled tick (one per EV)."""
+        when = tick_time(self.day, tick).isoformat()
+        lim = self.limits
+        lfr = float(self.schedule.fr_price_gbp_per_kw_h[tick])
+        return [
+            [
+                tick,
+                when,
+                self.ev_ids[i],
+                self.station[i],
+                int(self.bus[i]),
+                int(d.connected[i]),
+                energy[i],
+                lim.e_min_kwh[i],
+                lim.e_max_kwh[i],
+                lim.p_max_kw[i],
+                lim.s_max_kva[i],
+                d.p_kw[i],
+                d.q_kvar[i],
+                d.fr_kw[i],
+                d.fr_scheduled_kw[i],
+                self._lmp_p[i],
+                self._lmp_q[i],
+                lfr,
+                rw.total_gbp[i],
+                rw.fr_revenue_gbp[i],
+                rw.penalty_gbp[i],
+                rw.p_cost_gbp[i],
+                rw.q_revenue_gbp[i],
+                self.host,
+                policy_sha,
+            ]
+            for i in range(self.n)
+        ]
+
+    # --- persistence: a restarted host resumes where the dead one stopped ---------------------
+    def state(self) -> dict[str, Any]:
+        fd = self.fleet_day
+        departed = fd.departed()
+        met = departed & (
+            fd.energy_at_departure_kwh >= fd.plan.departure_target_kwh - TARGET_TOL_KWH
+        )
+        return {
+            "n_departures": int(departed.sum()),
+            "n_departures_met": int(met.sum()),
+            "host": self.host,
+            "day": self.day.isoformat(),
+            "tick": fd.tick,
+            "ev_ids": self.ev_ids,
+            "energy_kwh": fd.energy_kwh.tolist(),
+            "energy_at_departure_kwh": [
+                None if np.isnan(x) else float(x) for x in fd.energy_at_departure_kwh
+            ],
+            "user_satisfaction": fd.user_satisfaction(),
+        }
+
+    def restore(self, state: dict[str, Any]) -> None:
+        if state.get("ev_ids") != self.ev_ids or state.get("day") != self.day.isoformat():
+            raise ValueError("the saved host state is for other EVs or another day")
+        fd = self.fleet_day
+        fd.tick = int(state["tick"])
+        fd.energy_kwh = np.asarray(state["energy_kwh"], dtype=float)
+        fd.energy_at_departure_kwh = np.array(
+            [np.nan if x is None else x for x in state["energy_at_departure_kwh"]], dtype=float
+        )
+
+
+def save_state(path: Path, state: dict[str, Any]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(state))
+    os.replace(tmp, path)
+
+
+def append_rows(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    """Append CSV rows from several processes safely (an exclusive lock around each batch).
+
+    The header is written once, by whichever process finds the file empty.
+    """
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, float | np.floating):
+            return repr(float(v))
+        return str(v)
+
+    text = "".join(",".join(fmt(v) for v in row) + "\n" for row in rows)
+    with path.open("a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            if f.tell() == 0 and path.stat().st_size == 0:
+                f.write(",".join(columns) + "\n")
+            f.write(text)
+            f.flush()
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)

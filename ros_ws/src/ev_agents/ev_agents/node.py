@@ -1,0 +1,267 @@
+"""An EV host node: the EVs of some charging-station groups, acting in lockstep with the DSO.
+
+On ``/clock`` (start of tick t) it observes, acts for all its EVs in one batch with the live
+policy and publishes ``/ev/dispatch``; on ``/dso/grid_state`` of tick t it settles rewards,
+advances energies, appends ``ev.csv`` and saves its state (a restarted host resumes from it and
+rejoins at the current tick). ``~/load_policy`` and the ``policy_path`` parameter swap the policy
+between ticks; a refused file leaves the old one running. Domain logic: :mod:`ev_agents.host`.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import rclpy
+import torch
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from dso_node.day import tick_time, tso_price_gbp_per_kwh
+from ev_agents.host import (
+    EV_COLUMNS,
+    EvHost,
+    HostSchedule,
+    PolicyRefusedError,
+    append_rows,
+    load_checked_policy,
+    save_state,
+)
+from tsodso_core.scenario import ScenarioError, load_scenario
+from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
+from tsodso_msgs.srv import LoadPolicy
+
+QOS_RELIABLE = QoSProfile(
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+)
+QOS_LATCHED = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+
+PARAMETERS = {
+    "scenario": (ParameterType.PARAMETER_STRING, "", "resolved scenario YAML of the run"),
+    "run_dir": (ParameterType.PARAMETER_STRING, "", "run folder for ev.csv and host state"),
+    "stations": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "comma-separated charging-station groups whose EVs this host runs",
+    ),
+    "ev_ids": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "comma-separated EV ids to run (a subset of the stations' EVs; '' = all)",
+    ),
+    "policy_path": (
+        ParameterType.PARAMETER_STRING,
+        "rule:price_following",
+        "live policy: rule:<uncoordinated|price_following> or a checkpoint "
+        "inside policy_dir; setting it swaps the policy from the next tick",
+    ),
+    "policy_dir": (
+        ParameterType.PARAMETER_STRING,
+        "policies",
+        "the only folder policy checkpoints may be loaded from",
+    ),
+}
+
+
+class EvHostNode(Node):
+    """Thin ROS wrapper of :class:`ev_agents.host.EvHost`."""
+
+    def __init__(self) -> None:
+        super().__init__("ev_host")
+        for name, (ptype, default, doc) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=doc))
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.scenario = load_scenario(p["scenario"])
+        stations = [s.strip() for s in p["stations"].split(",") if s.strip()]
+        ev_ids = [e.strip() for e in p["ev_ids"].split(",") if e.strip()]
+        self.host = EvHost(self.scenario, stations, self.get_name(), ev_ids)
+        self.policy_dir = Path(p["policy_dir"])
+        self.policy, self.policy_sha = load_checked_policy(p["policy_path"], self.policy_dir)
+        self.pending_policy: tuple[object, str] | None = None
+        self.run_dir = Path(p["run_dir"]) if p["run_dir"] else None
+        self.state_path = None
+        if self.run_dir is not None:
+            (self.run_dir / "hosts").mkdir(parents=True, exist_ok=True)
+            self.state_path = self.run_dir / "hosts" / f"{self.get_name()}.json"
+            if self.state_path.exists():
+                self.host.restore(json.loads(self.state_path.read_text()))
+                self.get_logger().info(f"resumed from {self.state_path} at tick {self.host.tick}")
+        self.generator = torch.Generator().manual_seed(int(self.scenario["seed"]))
+        self.need_tso = bool(self.scenario["tso"]["enabled"])
+        self.ready = False
+        self.pub = None
+        self.deferred: tuple[int, Time] | None = None
+        self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
+        self.create_subscription(Clock, "/clock", self._on_clock, QOS_RELIABLE)
+        self.create_subscription(GridState, "/dso/grid_state", self._on_grid_state, QOS_RELIABLE)
+        self.create_service(LoadPolicy, "~/load_policy", self._on_load_policy)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        if not self.need_tso:
+            self._become_ready(None)
+
+    # --- start-up ---------------------------------------------------------------------------
+    def _on_schedule(self, msg: DayAheadSchedule) -> None:
+        if msg.day != self.host.day.isoformat():
+            return
+        self.host.schedule = HostSchedule.from_message(
+            list(msg.ev_agent_ids),
+            int(msg.n_periods),
+            msg.fr_price_gbp_per_mw_h,
+            msg.ev_reserve_kw,
+            self.host.ev_ids,
+        )
+        prices = tso_price_gbp_per_kwh(
+            np.asarray(msg.lmp_gbp_per_mwh),
+            len(msg.bus_names),
+            int(msg.dso_bus_index),
+            self.host.n_ticks,
+        )
+        if not self.ready:
+            self._become_ready(prices)
+
+    def _become_ready(self, prices: np.ndarray | None) -> None:
+        """Observe tick 0 and only then announce /ev/dispatch (the DSO waits for it)."""
+        self.host.start(None if prices is None else float(prices[0]))
+        self._day_prices = prices
+        self._prime(self.policy)
+        self.pub = self.create_publisher(EvDispatch, "/ev/dispatch", QOS_RELIABLE)
+        self.ready = True
+        self.get_logger().info(
+            f"ready: {self.host.n} EVs at buses "
+            f"{sorted(set(self.host.bus.tolist()))}, policy {self.policy_sha[:12]}"
+        )
+
+    def _prime(self, policy: object) -> None:
+        if self._day_prices is not None and hasattr(policy, "set_day_prices"):
+            policy.set_day_prices(self._day_prices)
+
+    # --- the tick ---------------------------------------------------------------------------
+    def _tick_of(self, stamp_sec: int) -> int:
+        start = tick_time(self.host.day, 0).timestamp()
+        return round((stamp_sec - start) / 900.0)
+
+    def _on_clock(self, msg: Clock) -> None:
+        if not self.ready:
+            return
+        tick = self._tick_of(msg.clock.sec)
+        if not 0 <= tick < self.host.n_ticks or tick < self.host.tick:
+            return
+        if self.host.pending is not None and tick == self.host.tick + 1:
+            # /clock of t+1 overtook /dso/grid_state of t (separate topics): act once settled.
+            self.deferred = (tick, msg.clock)
+            return
+        self._act(tick, msg.clock)
+
+    def _act(self, tick: int, stamp: Time) -> None:
+        if tick > self.host.tick:
+            skipped = self.host.idle_until(tick)
+            self.get_logger().warning(f"rejoined at tick {tick}: {skipped} ticks idle")
+        if self.pending_policy is not None:
+            self.policy, self.policy_sha = self.pending_policy
+            self.pending_policy = None
+            self.get_logger().info(f"tick {tick}: policy {self.policy_sha[:12]} is live")
+        d = self.host.act(self.policy, self.generator)
+        h = self.host
+        out = EvDispatch(
+            tick=tick,
+            host=self.get_name(),
+            policy_sha256=self.policy_sha,
+            ev_id=h.ev_ids,
+            bus=[int(b) for b in h.bus],
+            connected=[bool(c) for c in d.connected],
+        )
+        out.header.stamp = stamp
+        out.p_kw, out.q_kvar, out.fr_kw = d.p_kw, d.q_kvar, d.fr_kw
+        out.fr_scheduled_kw = d.fr_scheduled_kw
+        out.energy_kwh = h.fleet_day.energy_kwh.copy()
+        self.pub.publish(out)
+
+    def _on_grid_state(self, msg: GridState) -> None:
+        if not self.ready:
+            return
+        if self.host.pending is None or int(msg.tick) != self.host.tick:
+            self.host.observe_grid(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
+            return
+        tick = self.host.tick
+        d, rw, energy = self.host.settle(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
+        if self.run_dir is not None:
+            append_rows(
+                self.run_dir / "ev.csv",
+                EV_COLUMNS,
+                self.host.rows(tick, d, rw, energy, self.policy_sha),
+            )
+            save_state(self.state_path, self.host.state())
+        if self.deferred is not None and self.deferred[0] == self.host.tick:
+            deferred_tick, stamp = self.deferred
+            self.deferred = None
+            self._act(deferred_tick, stamp)
+
+    # --- policy swap ------------------------------------------------------------------------
+    def _swap(self, spec: str) -> tuple[bool, str, str]:
+        try:
+            policy, sha = load_checked_policy(spec, self.policy_dir)
+        except PolicyRefusedError as exc:
+            return False, f"refused, the old policy keeps running: {exc}", self.policy_sha
+        self._prime(policy)
+        self.pending_policy = (policy, sha)
+        live_at = self.host.tick + (self.host.pending is not None)
+        return True, f"policy {sha[:12]} goes live at tick {live_at}", sha
+
+    def _on_load_policy(
+        self, request: LoadPolicy.Request, response: LoadPolicy.Response
+    ) -> LoadPolicy.Response:
+        response.success, response.message, response.policy_sha256 = self._swap(request.path)
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for param in params:
+            if param.name == "policy_path":
+                ok, message, _ = self._swap(str(param.value))
+                self.get_logger().info(message)
+                if not ok:
+                    return SetParametersResult(successful=False, reason=message)
+            elif param.name in PARAMETERS:
+                return SetParametersResult(
+                    successful=False, reason=f"{param.name} is fixed at start-up"
+                )
+        return SetParametersResult(successful=True)
+
+
+def main(args: list[str] | None = None) -> int:
+    torch.set_num_threads(1)
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = EvHostNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    except (ScenarioError, PolicyRefusedError, ValueError) as exc:
+        print(f"ev_host: error: {exc}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
