@@ -142,6 +142,21 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
         if run.proc.poll() is not None:
             run.wait(10)
             pytest.fail(f"the launcher ended early:\n{run.output}")
+        # Stage 1's verification service: nadir and RoCoF of a period's schedule.
+        from tsodso_msgs.srv import SimulateContingency
+
+        peer.spin()
+        [sched] = peer.schedule[-1:]
+        limit = sched.f0_hz - sched.max_deviation_hz
+        period = int(np.argmax(np.asarray(sched.ev_reserve_mw)))
+        full = peer.call(SimulateContingency, "/tso/simulate_contingency",
+                         SimulateContingency.Request(period=period, ev_delivery_fraction=1.0))
+        half = peer.call(SimulateContingency, "/tso/simulate_contingency",
+                         SimulateContingency.Request(period=period, ev_delivery_fraction=0.5))
+        assert full.success and half.success, (full.message, half.message)
+        assert full.nadir_hz >= limit - 1e-3 and full.rocof_hz_per_s <= sched.rocof_limit_hz_per_s
+        assert half.nadir_hz < full.nadir_hz and len(full.time_s) == len(full.frequency_hz) > 100
+        assert full.nadir_limit_hz == pytest.approx(limit)
         # Refused: outside the policy directory, and a checkpoint of another observation layout.
         for path, why in ((outside, "outside the policy directory"), (bad, "layout")):
             reply = peer.call(
@@ -204,7 +219,6 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
         peer.spin()
 
     # Stage 1 → stage 2: the DSO bought at the latched schedule's LMP of its bus.
-    [sched] = peer.schedule[-1:]
     lmp = np.asarray(sched.lmp_gbp_per_mwh).reshape(-1, len(sched.bus_names))
     assert [s.tick for s in peer.states] == list(range(N_TICKS))
     for s in peer.states:

@@ -1,0 +1,664 @@
+"""The stage-2 POMG of the EV fleet as a PettingZoo ParallelEnv (paper Sec. III.B).
+
+One episode is one day of 15-minute ticks (``scenario["n_ticks"]``, 96 for a full day). Agents
+are the scenario's EVs (``Fleet.agent_ids``); every agent stays in ``agents`` for the whole
+episode: a disconnected EV is marked by the ``connected`` feature of its observation and its
+action has no effect (P = Q = R = 0, reward 0).
+
+Reset: pick a day of the split (train: January–November, test: December; ``dso_node.profiles``)
+with the env's seeded generator, or the day in ``options={"day": date}``; draw the fleet's
+mobility of that day (``Fleet.day``: deterministic per day, so the day's TSO schedule can be
+cached), get the day-ahead schedule from the ``DayAheadProvider`` (λ^T, λ^FR, R̃; solved once per
+day and cached on disk), and build the DSO's day (``DsoDay``: feeder, SimBench profiles, DistFlow).
+
+Per tick t (``VectorEnvCore.step_arrays``, all EVs at once, no per-agent Python loops):
+
+1. map the actions a = [a_fr, a_p, a_q] (eq. action) to feasible P, Q, R with the fleet's
+   vectorised mapping (``FleetDay.dispatch``; eqs. tran_meesc, tran_meesd, limits under eq.
+   action), R̃ = the TSO's reserve of the EV for tick t;
+2. sum P and Q per distribution bus and solve the DSO's DistFlow OPF of tick t in-process
+   (``DsoDay.solve_tick``) at the substation price λ^T_t of the TSO schedule (eq. dso obj);
+3. reward each EV with the settled P/Q-LMPs at its bus and λ^FR_t (eq. reward dso):
+   r = (λFR·R − κ(R̃ − R) − λP·P + λQ·Q)·Δt in GBP for one vehicle;
+4. advance the energies (eq. ev storage soc) and observe tick t+1.
+
+Observation (eq. observation and the documented extras of ``policy.OBS_LAYOUT``) at tick t:
+λP, λQ at the EV's bus are the prices *settled at tick t − 1* (the DSO publishes prices after the
+EVs act; at tick 0 they come from a solve of tick 0 without EV injections); λ^FR_t and R̃_t are
+day-ahead values of tick t (R̃ shown as 0 while the EV is away, as the mapping treats it);
+E, connected, hours to departure and energy needed are the EV's state at t. The terminal
+observation (after the last tick) has λ^FR = R̃ = 0 (no schedule past the horizon).
+
+The episode ends after ``n_ticks`` ticks: ``terminations`` are True at the end of a full day (the
+day is the POMG's horizon), ``truncations`` True when the scenario stops earlier (n_ticks < 96).
+
+Scaling: each agent's kW are ONE vehicle's. ``cohort_size`` (vehicles per agent) scales what the
+TSO sees only (``EvFleetForecast``); the feeder sees the agents' own kW, summed per bus.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar, Literal
+
+import gymnasium
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from dso_node.day import DsoDay, substation_prices
+from dso_node.distflow import TickResult
+from dso_node.feeder import load_feeder
+from dso_node.profiles import days_of_split, split_of
+from ev_agents.dispatch import (
+    ACTION_DIM,
+    ACTION_HIGH,
+    ACTION_LOW,
+    ActionError,
+    Dispatch,
+    FleetDay,
+    RewardBreakdown,
+    map_actions_reference,
+    reward,
+)
+from ev_agents.fleet import TICK_H, TICKS_PER_DAY, Fleet, FleetConfig
+from ev_agents.policy import OBS_LAYOUT, build_observations
+from ev_agents.schedules import DayAheadProvider, DaySchedule
+
+DEFAULT_N_EV = 120  # the paper's case study (Sec. V.A): 120 EVs on the 33-bus feeder
+DEFAULT_KAPPA_GBP_PER_KW_H = 0.05  # κ of eq. reward dso; the scenario schema's default
+# Used when neither the arguments nor the scenario give a fleet config: the TSO case
+# (config/cases/tso_6bus.yaml) is sized for 120 agents of 50 vehicles each; with single-vehicle
+# agents its frequency-security constraints are infeasible on low-inertia days (e.g. 2016-12-07).
+DEFAULT_FLEET_CFG: dict[str, Any] = {"cohort_size": 50.0}
+Split = Literal["train", "test"]
+
+_OBS_BOUNDS: dict[str, tuple[float, float]] = {
+    "lmp_p_gbp_per_kwh": (-np.inf, np.inf),
+    "lmp_q_gbp_per_kvarh": (-np.inf, np.inf),
+    "fr_price_gbp_per_kw_h": (-np.inf, np.inf),
+    "fr_scheduled_kw": (0.0, np.inf),
+    "energy_kwh": (0.0, np.inf),
+    "connected": (0.0, 1.0),
+    "hours_to_departure": (0.0, TICKS_PER_DAY * TICK_H),
+    "energy_needed_kwh": (0.0, np.inf),
+}
+REWARD_PARTS = ("fr_revenue_gbp", "penalty_gbp", "p_cost_gbp", "q_revenue_gbp")
+
+
+class EnvConfigError(ValueError):
+    """The environment cannot be built from the given scenario/arguments; says why and how."""
+
+
+def _check_scenario(scenario: Any) -> None:
+    if not isinstance(scenario, Mapping):
+        raise EnvConfigError("scenario must be a resolved scenario dict (load_scenario(path))")
+    missing = [k for k in ("seed", "n_ticks", "dso") if k not in scenario]
+    if missing:
+        raise EnvConfigError(
+            f"scenario lacks {missing}; pass the result of tsodso_core.scenario.load_scenario"
+        )
+    stations = scenario["dso"].get("stations") or []
+    if not stations:
+        raise EnvConfigError(
+            "scenario has no dso.stations: add charging-station groups {name, kind, bus}"
+        )
+
+
+def stations_from_scenario(scenario: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The fleet's station list from ``dso.stations`` ({name, kind, bus} → {name, type, bus})."""
+    out = []
+    for s in scenario["dso"]["stations"]:
+        st = {"name": s["name"], "type": s.get("kind", s.get("type")), "bus": s["bus"]}
+        if s.get("n_ev") is not None:
+            st["n_ev"] = s["n_ev"]
+        out.append(st)
+    return out
+
+
+def fleet_for_env(
+    scenario: Mapping[str, Any],
+    fleet_cfg: Mapping[str, Any] | FleetConfig | None = None,
+    n_ev: int | None = None,
+) -> Fleet:
+    """The fleet of the env: arguments first, then the scenario's ``ev`` section, then defaults.
+
+    ``n_ev``: argument, else ``ev.n_ev`` if >= 1, else DEFAULT_N_EV. ``fleet_cfg``: argument,
+    else a non-empty ``ev.fleet``, else DEFAULT_FLEET_CFG (FleetConfig defaults otherwise).
+    Seeded by the scenario's ``seed``.
+    """
+    _check_scenario(scenario)
+    ev = scenario.get("ev") or {}
+    n = n_ev if n_ev is not None else (ev.get("n_ev") or DEFAULT_N_EV)
+    cfg = fleet_cfg if fleet_cfg is not None else (ev.get("fleet") or DEFAULT_FLEET_CFG)
+    return Fleet.from_config(cfg, stations_from_scenario(scenario), n, int(scenario["seed"]))
+
+
+def provider_for_scenario(scenario: Mapping[str, Any]) -> DayAheadProvider:
+    """The default TSO provider: the scenario's ``tso`` section if present, else tso_6bus.yaml."""
+    tso = scenario.get("tso") or {}
+    return DayAheadProvider(
+        case_path=tso.get("case") or None,
+        time_limit_s=float(tso.get("time_limit_s", 60.0)),
+        mip_gap=float(tso.get("mip_gap", 1e-3)),
+    )
+
+
+def _grid_info(res: TickResult) -> dict[str, Any]:
+    """The tick's voltages and feasibility (references to the result's arrays, no copies)."""
+    return {
+        "voltage_pu": res.voltage_pu,
+        "voltage_min_pu": float(res.voltage_pu.min()),
+        "voltage_max_pu": float(res.voltage_pu.max()),
+        "feasible": bool(res.feasible),
+        "n_voltage_violations": int(res.n_voltage_violations),
+        "n_ampacity_violations": int(res.n_ampacity_violations),
+        "substation_price_gbp_per_kwh": float(res.substation_price_gbp_per_kwh),
+        "losses_kw": float(res.losses_kw),
+        "relaxation_gap_pu": float(res.relaxation_gap_pu),  # > 0: SOC relaxation not tight
+    }
+
+
+class VectorEnvCore:
+    """The POMG on arrays: ``reset_arrays`` → obs (n, d); ``step_arrays(actions (n, 3))``.
+
+    ``mapping="vectorised"`` (default) maps, aggregates and rewards all EVs with numpy;
+    ``mapping="reference"`` does the same one EV at a time in plain Python (with
+    ``map_actions_reference``): it exists only so a test can show both give the same
+    trajectories.
+    """
+
+    def __init__(
+        self,
+        scenario: Mapping[str, Any],
+        fleet: Fleet,
+        provider: DayAheadProvider,
+        split: Split = "train",
+        kappa_gbp_per_kw_h: float = DEFAULT_KAPPA_GBP_PER_KW_H,
+        days: Sequence[dt.date] | None = None,
+        obs_layout: Sequence[str] = OBS_LAYOUT,
+        substation_price: Literal["tso", "scenario"] = "tso",
+        mapping: Literal["vectorised", "reference"] = "vectorised",
+    ) -> None:
+        _check_scenario(scenario)
+        if split not in ("train", "test"):
+            raise EnvConfigError(f"split {split!r} is unknown: use 'train' or 'test'")
+        kappa = float(kappa_gbp_per_kw_h)
+        if not np.isfinite(kappa) or kappa < 0:
+            raise EnvConfigError("kappa_gbp_per_kw_h must be a finite number >= 0")
+        if substation_price not in ("tso", "scenario"):
+            raise EnvConfigError("substation_price must be 'tso' (TSO LMP) or 'scenario'")
+        if mapping not in ("vectorised", "reference"):
+            raise EnvConfigError("mapping must be 'vectorised' or 'reference'")
+        unknown = [k for k in obs_layout if k not in _OBS_BOUNDS]
+        if unknown or not obs_layout:
+            raise EnvConfigError(
+                f"obs_layout names unknown features {unknown}; use names of {list(_OBS_BOUNDS)}"
+            )
+        self.scenario = dict(scenario)
+        self.fleet = fleet
+        self.provider = provider
+        self.split: Split = split
+        self.kappa_gbp_per_kw_h = kappa
+        self.obs_layout = tuple(obs_layout)
+        self.substation_price = substation_price
+        self.mapping = mapping
+        self.n_ticks = int(scenario["n_ticks"])
+        if not 1 <= self.n_ticks <= TICKS_PER_DAY:
+            raise EnvConfigError(f"n_ticks = {self.n_ticks} must be in 1..{TICKS_PER_DAY}")
+        self.days = self._check_days(days)
+        feeder = load_feeder(scenario["dso"]["feeder"])
+        try:
+            self.bus_index = np.array([feeder.bus_index(int(b)) for b in fleet.bus], dtype=int)
+        except ValueError as exc:
+            raise EnvConfigError(
+                f"an EV station bus is not on feeder {feeder.name}: {exc}; fix dso.stations"
+            ) from None
+        self.n_bus = feeder.n_bus
+        self._rng = np.random.default_rng(int(scenario["seed"]))
+        self.dso: DsoDay | None = None
+        self.fleet_day: FleetDay | None = None
+        self.schedule: DaySchedule | None = None
+        self.day: dt.date | None = None
+        self.last_result: TickResult | None = None
+        self.last_dispatch: Dispatch | None = None
+        self._price: np.ndarray = np.zeros(self.n_ticks)
+        self._lmp_p = np.zeros(fleet.n)
+        self._lmp_q = np.zeros(fleet.n)
+
+    # ---------------------------------------------------------------- properties
+    @property
+    def n(self) -> int:
+        return self.fleet.n
+
+    @property
+    def agent_ids(self) -> tuple[str, ...]:
+        return self.fleet.agent_ids
+
+    @property
+    def obs_dim(self) -> int:
+        return len(self.obs_layout)
+
+    @property
+    def tick(self) -> int:
+        """The tick the next ``step_arrays`` settles (0 after reset)."""
+        if self.fleet_day is None:
+            raise RuntimeError("the environment has not been reset; call reset first")
+        return self.fleet_day.tick
+
+    @property
+    def done(self) -> bool:
+        return self.fleet_day is not None and self.fleet_day.tick >= self.n_ticks
+
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) of one agent's observation vector in ``obs_layout`` order."""
+        low = np.array([_OBS_BOUNDS[k][0] for k in self.obs_layout])
+        high = np.array([_OBS_BOUNDS[k][1] for k in self.obs_layout])
+        return low, high
+
+    # ---------------------------------------------------------------- days
+    def _check_days(self, days: Sequence[dt.date] | None) -> tuple[dt.date, ...]:
+        if days is None:
+            return tuple(days_of_split(self.split))
+        out = tuple(days)
+        if not out:
+            raise EnvConfigError("days must list at least one day")
+        for d in out:
+            self._check_day_in_split(d)
+        return out
+
+    def _check_day_in_split(self, day: Any) -> dt.date:
+        if isinstance(day, str):
+            try:
+                day = dt.date.fromisoformat(day)
+            except ValueError:
+                raise EnvConfigError(f"day {day!r} is not a date; write YYYY-MM-DD") from None
+        if isinstance(day, dt.datetime) or not isinstance(day, dt.date):
+            raise EnvConfigError(f"day must be a datetime.date or YYYY-MM-DD, got {day!r}")
+        try:
+            day_split = split_of(day)
+        except ValueError as exc:
+            raise EnvConfigError(f"day {day}: {exc}") from None
+        if day_split != self.split:
+            raise EnvConfigError(
+                f"day {day} belongs to the {day_split} split, this env serves {self.split} days "
+                "(train: January–November, test: December); build the env with "
+                f"split={day_split!r}"
+            )
+        return day
+
+    def warm_cache(self, days: Sequence[dt.date] | None = None) -> int:
+        """Solve (or load) the day-ahead schedule of each day; returns how many were solved."""
+        before = self.provider.n_solves
+        for d in self._check_days(days) if days is not None else self.days:
+            plan = self.fleet.day(d)
+            self.provider.schedule(self.fleet.forecast(plan), d, self.n_ticks)
+        return self.provider.n_solves - before
+
+    # ---------------------------------------------------------------- reset
+    def reset_arrays(
+        self, seed: int | None = None, day: dt.date | str | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a day; returns obs (n, obs_dim) and an info dict (day, grid of the base solve).
+
+        ``seed`` reseeds the env's generator (it picks the day); ``day`` forces the day.
+        """
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+                raise EnvConfigError(f"seed must be an integer >= 0, got {seed!r}")
+            self._rng = np.random.default_rng(int(seed))
+        if day is None:
+            day = self.days[int(self._rng.integers(len(self.days)))]
+        else:
+            day = self._check_day_in_split(day)
+        plan = self.fleet.day(day)
+        schedule = self.provider.schedule(self.fleet.forecast(plan), day, self.n_ticks)
+        if schedule.agent_ids != self.agent_ids or schedule.n_periods < self.n_ticks:
+            raise RuntimeError("the provider returned a schedule for other agents or horizon")
+        dso = DsoDay({**self.scenario, "day": day})
+        price = None
+        if self.substation_price == "scenario":
+            price = substation_prices(dso.scenario, self.n_ticks)
+        self._price = schedule.substation_price_gbp_per_kwh if price is None else price
+        self.day, self.schedule, self.dso = day, schedule, dso
+        self.fleet_day = FleetDay(self.fleet.limits, plan)
+        base = dso.solve_tick(0, float(self._price[0]))
+        self._lmp_p = base.p_lmp_gbp_per_kwh[self.bus_index]
+        self._lmp_q = base.q_lmp_gbp_per_kvarh[self.bus_index]
+        self.last_result, self.last_dispatch = base, None
+        info = {"day": day.isoformat(), "tick": 0, "grid": _grid_info(base)}
+        return self._observe(), info
+
+    # ---------------------------------------------------------------- step
+    def check_actions(self, actions: Any) -> np.ndarray:
+        """Actions as float (n, 3); wrong shape or NaN raise ActionError naming the agents."""
+        try:
+            a = np.asarray(actions, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ActionError(
+                f"actions must be numbers of shape ({self.n}, {ACTION_DIM}): {exc}"
+            ) from None
+        if a.shape != (self.n, ACTION_DIM):
+            raise ActionError(
+                f"actions must have shape ({self.n}, {ACTION_DIM}) = (EVs, [a_fr, a_p, a_q]), "
+                f"got {a.shape}"
+            )
+        nan_rows = np.flatnonzero(np.isnan(a).any(axis=1))
+        if nan_rows.size:
+            ids = [self.agent_ids[i] for i in nan_rows[:5]]
+            raise ActionError(
+                f"actions of {ids} contain NaN ({nan_rows.size} agents); fix the policy output"
+            )
+        return a
+
+    def step_arrays(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, bool, dict[str, Any]]:
+        """Settle the current tick; returns obs (n, d), rewards (n,) in GBP, done, info."""
+        if self.fleet_day is None or self.schedule is None or self.dso is None:
+            raise RuntimeError("the environment has not been reset; call reset first")
+        if self.done:
+            raise RuntimeError(f"the day is over after {self.n_ticks} ticks; call reset")
+        a = self.check_actions(actions)
+        t = self.fleet_day.tick
+        r_sched = self.schedule.fr_scheduled_kw[t]
+        lfr = float(self.schedule.fr_price_gbp_per_kw_h[t])
+        if self.mapping == "reference":
+            d, ev_p, ev_q = self._map_reference(a, r_sched)
+        else:
+            d = self.fleet_day.dispatch(a, r_sched)
+            ev_p = np.bincount(self.bus_index, weights=d.p_kw, minlength=self.n_bus)
+            ev_q = np.bincount(self.bus_index, weights=d.q_kvar, minlength=self.n_bus)
+        res = self.dso.solve_tick(t, float(self._price[t]), ev_p, ev_q)
+        lp = res.p_lmp_gbp_per_kwh[self.bus_index]
+        lq = res.q_lmp_gbp_per_kvarh[self.bus_index]
+        if self.mapping == "reference":
+            rw = self._reward_reference(d, lp, lq, lfr)
+        else:
+            rw = reward(d, lp, lq, lfr, self.kappa_gbp_per_kw_h, TICK_H)
+        self.fleet_day.advance(d)
+        self._lmp_p, self._lmp_q = lp, lq
+        self.last_result, self.last_dispatch = res, d
+        done = self.done
+        info: dict[str, Any] = {
+            "day": self.day.isoformat() if self.day else "",
+            "tick": t,
+            "reward": {"total_gbp": rw.total_gbp, **{k: getattr(rw, k) for k in REWARD_PARTS}},
+            "dispatch": {
+                "p_kw": d.p_kw,
+                "q_kvar": d.q_kvar,
+                "fr_kw": d.fr_kw,
+                "fr_scheduled_kw": d.fr_scheduled_kw,
+                "p_must_kw": d.p_must_kw,
+                "connected": d.connected,
+            },
+            "lmp_p_gbp_per_kwh": lp,
+            "lmp_q_gbp_per_kvarh": lq,
+            "fr_price_gbp_per_kw_h": lfr,
+            "ev_voltage_pu": res.voltage_pu[self.bus_index],
+            "grid": _grid_info(res),
+        }
+        if done:
+            info["user_satisfaction"] = self.fleet_day.user_satisfaction()
+            info["end_target_met"] = self.fleet_day.end_target_met()
+        return self._observe(), rw.total_gbp, done, info
+
+    # ---------------------------------------------------------------- observations
+    def _observe(self) -> np.ndarray:
+        fd = self.fleet_day
+        assert fd is not None and self.schedule is not None
+        t = fd.tick
+        if self.mapping == "reference":
+            return self._observe_reference()
+        if t < fd.plan.n_ticks:
+            feats: dict[str, Any] = fd.features()
+        else:  # after the last tick of the day: nothing pending, nobody plugged in
+            zeros = np.zeros(self.n)
+            feats = {
+                "energy_kwh": fd.energy_kwh.copy(),
+                "connected": zeros,
+                "hours_to_departure": zeros,
+                "energy_needed_kwh": zeros,
+            }
+        if t < self.n_ticks:
+            feats["fr_price_gbp_per_kw_h"] = float(self.schedule.fr_price_gbp_per_kw_h[t])
+            feats["fr_scheduled_kw"] = self.schedule.fr_scheduled_kw[t] * feats["connected"]
+        else:
+            feats["fr_price_gbp_per_kw_h"] = 0.0
+            feats["fr_scheduled_kw"] = np.zeros(self.n)
+        feats["lmp_p_gbp_per_kwh"] = self._lmp_p
+        feats["lmp_q_gbp_per_kvarh"] = self._lmp_q
+        return build_observations(feats, self.n, self.obs_layout)
+
+    # ---------------------------------------------------------------- per-agent reference
+    def _map_reference(
+        self, a: np.ndarray, r_sched: np.ndarray
+    ) -> tuple[Dispatch, np.ndarray, np.ndarray]:
+        fd = self.fleet_day
+        assert fd is not None
+        t = fd.tick
+        d = map_actions_reference(
+            a,
+            fd.energy_kwh,
+            r_sched,
+            fd.plan.connected[t],
+            fd.plan.ticks_to_departure[t],
+            fd.plan.pending_target_kwh[t],
+            fd.limits,
+            fd.period_h,
+        )
+        ev_p, ev_q = np.zeros(self.n_bus), np.zeros(self.n_bus)
+        for i in range(self.n):
+            b = int(self.bus_index[i])
+            ev_p[b] += float(d.p_kw[i])
+            ev_q[b] += float(d.q_kvar[i])
+        return d, ev_p, ev_q
+
+    def _reward_reference(
+        self, d: Dispatch, lp: np.ndarray, lq: np.ndarray, lfr: float
+    ) -> RewardBreakdown:
+        n, k, dt_h = self.n, self.kappa_gbp_per_kw_h, TICK_H
+        parts = {name: np.zeros(n) for name in ("total", "fr", "pen", "p", "q")}
+        for i in range(n):
+            r, rs = float(d.fr_kw[i]), float(d.fr_scheduled_kw[i])
+            p, q = float(d.p_kw[i]), float(d.q_kvar[i])
+            parts["fr"][i] = lfr * r * dt_h
+            parts["pen"][i] = k * (rs - r) * dt_h
+            parts["p"][i] = float(lp[i]) * p * dt_h
+            parts["q"][i] = float(lq[i]) * q * dt_h
+            parts["total"][i] = (
+                lfr * r - k * (rs - r) - float(lp[i]) * p + float(lq[i]) * q
+            ) * dt_h
+        return RewardBreakdown(parts["total"], parts["fr"], parts["pen"], parts["p"], parts["q"])
+
+    def _observe_reference(self) -> np.ndarray:
+        fd = self.fleet_day
+        assert fd is not None and self.schedule is not None
+        t, plan = fd.tick, fd.plan
+        rows = []
+        for i in range(self.n):
+            e = float(fd.energy_kwh[i])
+            if t < plan.n_ticks:
+                conn = bool(plan.connected[t, i])
+                ttd = float(plan.ticks_to_departure[t, i])
+                pending = np.isfinite(ttd)
+                hours = ttd * fd.period_h if pending else 0.0
+                need = max(float(plan.pending_target_kwh[t, i]) - e, 0.0) if pending else 0.0
+            else:
+                conn, hours, need = False, 0.0, 0.0
+            in_horizon = t < self.n_ticks
+            lfr = float(self.schedule.fr_price_gbp_per_kw_h[t]) if in_horizon else 0.0
+            rs = float(self.schedule.fr_scheduled_kw[t, i]) if in_horizon and conn else 0.0
+            feats = {
+                "lmp_p_gbp_per_kwh": float(self._lmp_p[i]),
+                "lmp_q_gbp_per_kvarh": float(self._lmp_q[i]),
+                "fr_price_gbp_per_kw_h": lfr,
+                "fr_scheduled_kw": rs,
+                "energy_kwh": e,
+                "connected": float(conn),
+                "hours_to_departure": hours,
+                "energy_needed_kwh": need,
+            }
+            rows.append([feats[k] for k in self.obs_layout])
+        return np.array(rows, dtype=float).reshape(self.n, self.obs_dim)
+
+
+class TsoDsoEvEnv(ParallelEnv):
+    """PettingZoo ParallelEnv of the stage-2 POMG; a thin dict wrapper over ``VectorEnvCore``.
+
+    Arguments beyond the scenario override its ``ev``/``tso`` sections: ``fleet_cfg``
+    (FleetConfig keys), ``n_ev``, ``kappa_gbp_per_kw_h``, ``provider`` (default: the scenario's
+    TSO case or config/cases/tso_6bus.yaml, cache in ~/.cache/tsodso/day_ahead), ``split``,
+    ``days`` (a subset of the split's days to draw from), ``obs_layout``,
+    ``substation_price`` ("tso": λ^T from the TSO schedule; "scenario": dso.substation_price).
+
+    ``reset(seed, options)``: ``options["day"]`` (date or YYYY-MM-DD) forces the day; other
+    option keys are ignored. Infos per agent: the tick, the reward's parts, P/Q/R, the voltage at
+    the EV's bus and ``grid`` (one dict shared by all agents: bus voltages, feasibility).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "tsodso_ev_v0",
+        "render_modes": [],
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        scenario: Mapping[str, Any],
+        fleet_cfg: Mapping[str, Any] | FleetConfig | None = None,
+        n_ev: int | None = None,
+        kappa_gbp_per_kw_h: float | None = None,
+        provider: DayAheadProvider | None = None,
+        split: Split = "train",
+        days: Sequence[dt.date] | None = None,
+        obs_layout: Sequence[str] = OBS_LAYOUT,
+        substation_price: Literal["tso", "scenario"] = "tso",
+        mapping: Literal["vectorised", "reference"] = "vectorised",
+    ) -> None:
+        fleet = fleet_for_env(scenario, fleet_cfg, n_ev)
+        if kappa_gbp_per_kw_h is None:
+            ev = scenario.get("ev") or {}
+            kappa_gbp_per_kw_h = float(ev.get("kappa_gbp_per_kw_h", DEFAULT_KAPPA_GBP_PER_KW_H))
+        self.core = VectorEnvCore(
+            scenario,
+            fleet,
+            provider if provider is not None else provider_for_scenario(scenario),
+            split=split,
+            kappa_gbp_per_kw_h=kappa_gbp_per_kw_h,
+            days=days,
+            obs_layout=obs_layout,
+            substation_price=substation_price,
+            mapping=mapping,
+        )
+        self.possible_agents: list[str] = list(fleet.agent_ids)
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        low, high = self.core.observation_bounds()
+        self._obs_spaces = {
+            a: gymnasium.spaces.Box(low, high, dtype=np.float64) for a in self.possible_agents
+        }
+        self._act_spaces = {
+            a: gymnasium.spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float64)
+            for a in self.possible_agents
+        }
+
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self._obs_spaces[self._known(agent)]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self._act_spaces[self._known(agent)]
+
+    def _known(self, agent: str) -> str:
+        if agent not in self._index:
+            raise KeyError(f"unknown agent {agent!r}; agents are ev0000 .. (possible_agents)")
+        return agent
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        day = (options or {}).get("day")
+        obs, info = self.core.reset_arrays(seed=seed, day=day)
+        self.agents = list(self.possible_agents)
+        common = {"day": info["day"], "tick": 0, "grid": info["grid"]}
+        return dict(zip(self.agents, obs, strict=True)), {a: common for a in self.agents}
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, np.ndarray],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        if not self.agents:
+            raise RuntimeError("no live agents: the day is over (or not started); call reset")
+        arr = self._stack_actions(actions)
+        obs, rewards, done, info = self.core.step_arrays(arr)
+        agents = self.possible_agents
+        full_day = self.core.n_ticks == TICKS_PER_DAY
+        terminations = dict.fromkeys(agents, done and full_day)
+        truncations = dict.fromkeys(agents, done and not full_day)
+        infos = self._agent_infos(info)
+        obs_d = dict(zip(agents, obs, strict=True))
+        rew_d = dict(zip(agents, rewards.tolist(), strict=True))
+        if done:
+            self.agents = []
+        return obs_d, rew_d, terminations, truncations, infos
+
+    def _stack_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
+        if not isinstance(actions, Mapping):
+            raise ActionError("actions must be a dict {agent id: [a_fr, a_p, a_q]}")
+        missing = [a for a in self.agents if a not in actions]
+        unknown = [a for a in actions if a not in self._index]
+        if missing or unknown:
+            raise ActionError(
+                f"actions must name every live agent exactly: missing {missing[:5]} "
+                f"({len(missing)}), unknown {unknown[:5]} ({len(unknown)})"
+            )
+        try:
+            arr = np.array([actions[a] for a in self.possible_agents], dtype=float)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or arr.shape != (len(self.possible_agents), ACTION_DIM):
+            for a in self.possible_agents:
+                shape = np.shape(actions[a])
+                if shape != (ACTION_DIM,):
+                    raise ActionError(
+                        f"action of {a} must have shape ({ACTION_DIM},) = [a_fr, a_p, a_q], "
+                        f"got {shape}"
+                    ) from None
+            raise ActionError("actions must be numbers [a_fr, a_p, a_q] for every agent")
+        return arr
+
+    def _agent_infos(self, info: dict[str, Any]) -> dict[str, dict[str, Any]]:
+        rw, d = info["reward"], info["dispatch"]
+        cols = {k: rw[k].tolist() for k in REWARD_PARTS}
+        p, q, r = d["p_kw"].tolist(), d["q_kvar"].tolist(), d["fr_kw"].tolist()
+        conn = d["connected"].tolist()
+        volt = info["ev_voltage_pu"].tolist()
+        tick, grid = info["tick"], info["grid"]
+        fr, pen, pc, qr = (cols[k] for k in REWARD_PARTS)
+        return {
+            a: {
+                "tick": tick,
+                "fr_revenue_gbp": fr[i],
+                "penalty_gbp": pen[i],
+                "p_cost_gbp": pc[i],
+                "q_revenue_gbp": qr[i],
+                "p_kw": p[i],
+                "q_kvar": q[i],
+                "fr_kw": r[i],
+                "connected": conn[i],
+                "voltage_pu": volt[i],
+                "grid": grid,
+            }
+            for i, a in enumerate(self.possible_agents)
+        }
+
+    def render(self) -> None:
+        return None
+
+    def close(self) -> None:
+        return None

@@ -1,0 +1,261 @@
+"""The stage-2 POMG environment: PettingZoo API, seeding, vectorised == per-agent, disk cache.
+
+Real solvers throughout: the TSO's FC-UC (SCIP + Clarabel) on a short window of 8 ticks (00:00 to
+02:00, solved once per (fleet, day) into a temporary cache) and the DSO's DistFlow every tick.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+from ev_agents.dispatch import TICK_H, ActionError
+from ev_agents.env import EnvConfigError, TsoDsoEvEnv
+from ev_agents.policy import OBS_LAYOUT
+from ev_agents.schedules import DayAheadProvider, default_case_path
+from tsodso_core.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+N_TICKS = 8
+N_EV = 12
+DAYS = (dt.date(2016, 3, 2), dt.date(2016, 6, 7))  # training days whose 8-tick FC-UC is quick
+# Home EVs leave between 00:15 and 01:45, so the window has departures (the departure guarantee
+# of the mapping binds), trips and plugged-in and away EVs side by side.
+EARLY_HOME = {"home": {"departure_h": {"mean": 1.0, "std": 0.5, "low": 0.25, "high": 1.75}}}
+COL = {k: i for i, k in enumerate(OBS_LAYOUT)}
+
+
+@pytest.fixture(scope="module")
+def scenario() -> dict:
+    return load_scenario(ROOT / "config/scenarios/ieee33_test_day.yaml", {"n_ticks": N_TICKS})
+
+
+@pytest.fixture(scope="module")
+def provider(tmp_path_factory: pytest.TempPathFactory) -> DayAheadProvider:
+    """One provider (and cache folder) for the module: each (fleet, day) is solved once."""
+    return DayAheadProvider(cache_dir=tmp_path_factory.mktemp("day_ahead"))
+
+
+def make_env(scenario: dict, provider: DayAheadProvider, **kw) -> TsoDsoEvEnv:
+    kw.setdefault("n_ev", N_EV)
+    kw.setdefault("days", DAYS)
+    return TsoDsoEvEnv(scenario, provider=provider, **kw)
+
+
+def test_parallel_api(scenario: dict, provider: DayAheadProvider) -> None:
+    env = make_env(scenario, provider)
+    parallel_api_test(env, num_cycles=N_TICKS + 2)
+    assert env.agents == []  # all done after the day's last tick
+    assert env.core.tick == N_TICKS
+
+
+def test_parallel_seed(scenario: dict, provider: DayAheadProvider) -> None:
+    parallel_seed_test(lambda: make_env(scenario, provider), num_cycles=N_TICKS)
+
+
+def test_episode_terminates_or_truncates(scenario: dict, provider: DayAheadProvider) -> None:
+    env = make_env(scenario, provider)
+    obs, infos = env.reset(seed=3)
+    assert set(obs) == set(env.possible_agents) == set(infos)
+    assert env.core.day in DAYS
+    for t in range(N_TICKS):
+        assert len(env.agents) == N_EV  # everyone stays for the whole day
+        acts = {a: env.action_space(a).sample() for a in env.agents}
+        obs, _, term, trunc, infos = env.step(acts)
+        last = t == N_TICKS - 1
+        assert all(v == last for v in trunc.values())  # 8 < 96 ticks: a truncated day
+        assert not any(term.values())
+        for a in env.possible_agents:
+            assert env.observation_space(a).contains(obs[a])
+    assert env.agents == []
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step({})
+
+
+def _run(env: TsoDsoEvEnv, seed: int, actions: list[np.ndarray]) -> list[tuple]:
+    obs, _ = env.core.reset_arrays(seed=seed)
+    out = [(obs, None, None)]
+    for a in actions:
+        obs, rew, _, info = env.core.step_arrays(a)
+        d = info["dispatch"]
+        out.append((obs, rew, np.stack([d["p_kw"], d["q_kvar"], d["fr_kw"]], axis=1)))
+    return out
+
+
+def test_vectorised_equals_per_agent(scenario: dict, provider: DayAheadProvider) -> None:
+    """Same seed, same actions: the numpy path and the one-EV-at-a-time path agree to 1e-9."""
+    rng = np.random.default_rng(11)
+    actions = [rng.uniform(-1.5, 1.5, size=(N_EV, 3)) for _ in range(N_TICKS)]
+    actions[2][:, 1] = np.inf  # clipped to full charging
+    actions[3][:, 1] = -np.inf  # clipped to full discharging, departures still guaranteed
+    actions[4][:, 0] = 1.0  # all the FR reserve offered
+    vec = make_env(scenario, provider, fleet_cfg=EARLY_HOME)
+    ref = make_env(scenario, provider, fleet_cfg=EARLY_HOME, mapping="reference")
+    a, b = _run(vec, 5, actions), _run(ref, 5, actions)
+    assert vec.core.day == ref.core.day
+    connected_any = False
+    for (oa, ra, da), (ob, rb, db) in zip(a, b, strict=True):
+        np.testing.assert_allclose(oa, ob, rtol=0, atol=1e-9)
+        if ra is not None:
+            np.testing.assert_allclose(ra, rb, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(da, db, rtol=0, atol=1e-9)
+            connected_any |= bool(np.abs(da).sum() > 0)
+    assert connected_any  # the comparison covered EVs that did something
+    plan = vec.core.fleet_day.plan
+    assert (plan.departure_tick < N_TICKS).any()  # and departures inside the window
+    assert vec.core.fleet_day.user_satisfaction() == 1.0
+
+
+def test_step_is_consistent_with_its_inputs(scenario: dict, provider: DayAheadProvider) -> None:
+    """Prices, aggregation, reward and observations fit together as eq. reward dso says."""
+    env = make_env(scenario, provider, fleet_cfg=EARLY_HOME, kappa_gbp_per_kw_h=0.07)
+    core = env.core
+    obs, _ = core.reset_arrays(seed=0, day=DAYS[1])
+    sched = core.schedule
+    # λ^T is the TSO LMP at the DSO's transmission bus, GBP/MWh → GBP/kWh.
+    lmp = sched.day_ahead["periods"][0]["lmp_gbp_per_mwh"][sched.bus_names[sched.dso_bus_index]]
+    assert sched.substation_price_gbp_per_kwh[0] == pytest.approx(lmp / 1000.0)
+    rng = np.random.default_rng(2)
+    for t in range(N_TICKS):
+        conn = core.fleet_day.connected.copy()
+        e0 = core.fleet_day.energy_kwh.copy()
+        np.testing.assert_array_equal(obs[:, COL["connected"]], conn.astype(float))
+        np.testing.assert_allclose(obs[:, COL["fr_scheduled_kw"]], sched.fr_scheduled_kw[t] * conn)
+        assert np.all(obs[:, COL["fr_price_gbp_per_kw_h"]] == sched.fr_price_gbp_per_kw_h[t])
+        obs, rew, done, info = core.step_arrays(rng.uniform(-1, 1, size=(N_EV, 3)))
+        d, res = info["dispatch"], core.last_result
+        assert res.substation_price_gbp_per_kwh == pytest.approx(
+            sched.substation_price_gbp_per_kwh[t]
+        )
+        # The feeder saw the EVs' per-bus sums: a direct solve with them gives the same LMPs.
+        ev_p, ev_q = np.zeros(core.n_bus), np.zeros(core.n_bus)
+        for i, bus in enumerate(core.fleet.bus):
+            ev_p[core.dso.feeder.bus_index(int(bus))] += d["p_kw"][i]
+            ev_q[core.dso.feeder.bus_index(int(bus))] += d["q_kvar"][i]
+        direct = core.dso.solve_tick(t, sched.substation_price_gbp_per_kwh[t], ev_p, ev_q)
+        np.testing.assert_allclose(direct.p_lmp_gbp_per_kwh, res.p_lmp_gbp_per_kwh, atol=1e-9)
+        np.testing.assert_allclose(direct.voltage_pu, info["grid"]["voltage_pu"], atol=1e-9)
+        lp, lq = info["lmp_p_gbp_per_kwh"], info["lmp_q_gbp_per_kvarh"]
+        np.testing.assert_array_equal(lp, res.p_lmp_gbp_per_kwh[core.bus_index])
+        expect = (
+            info["fr_price_gbp_per_kw_h"] * d["fr_kw"]
+            - 0.07 * (d["fr_scheduled_kw"] - d["fr_kw"])
+            - lp * d["p_kw"]
+            + lq * d["q_kvar"]
+        ) * TICK_H
+        np.testing.assert_allclose(rew, expect, rtol=0, atol=1e-12)
+        away = ~d["connected"]
+        assert np.all(rew[away] == 0) and np.all(d["p_kw"][away] == 0)
+        # The next observation carries the prices just settled and the advanced energy.
+        np.testing.assert_array_equal(obs[:, COL["lmp_p_gbp_per_kwh"]], lp)
+        np.testing.assert_array_equal(obs[:, COL["lmp_q_gbp_per_kvarh"]], lq)
+        eta = core.fleet.limits.efficiency
+        gain = (np.maximum(d["p_kw"], 0) * eta + np.minimum(d["p_kw"], 0) / eta) * TICK_H
+        travel = core.fleet_day.plan.travel_energy_kwh[t]
+        expect_e = np.where(conn, e0 + gain, e0 - travel)
+        np.testing.assert_allclose(obs[:, COL["energy_kwh"]], expect_e, atol=1e-6)
+        assert done == (t == N_TICKS - 1)
+    assert "user_satisfaction" in info
+
+
+def test_cache_is_used_on_the_second_reset(scenario: dict, tmp_path: Path, caplog) -> None:
+    day = DAYS[0]
+    first = DayAheadProvider(cache_dir=tmp_path)
+    env = make_env(scenario, first)
+    env.reset(options={"day": day})
+    assert (first.n_solves, first.n_disk_loads) == (1, 0)
+    files = list(tmp_path.glob(f"{day.isoformat()}-*.json"))
+    assert len(files) == 1
+    mtime = files[0].stat().st_mtime_ns
+    s1 = env.core.schedule
+    env.reset(options={"day": day.isoformat()})
+    assert (first.n_solves, first.n_memory_hits) == (1, 1)
+
+    # A new process (here: a new provider) finds the file and does not solve again.
+    second = DayAheadProvider(cache_dir=tmp_path)
+    env2 = make_env(scenario, second)
+    env2.reset(options={"day": day})
+    assert (second.n_solves, second.n_disk_loads) == (0, 1)
+    assert files[0].stat().st_mtime_ns == mtime
+    s2 = env2.core.schedule
+    np.testing.assert_array_equal(s1.substation_price_gbp_per_kwh, s2.substation_price_gbp_per_kwh)
+    np.testing.assert_array_equal(s1.fr_price_gbp_per_kw_h, s2.fr_price_gbp_per_kw_h)
+    np.testing.assert_array_equal(s1.fr_scheduled_kw, s2.fr_scheduled_kw)
+
+    # Another fleet is another key (a second file); a damaged file is re-solved, not trusted.
+    make_env(scenario, second, n_ev=N_EV - 1).reset(options={"day": day})
+    assert second.n_solves == 1
+    assert len(list(tmp_path.glob(f"{day.isoformat()}-*.json"))) == 2
+    files[0].write_text("{not json")
+    third = DayAheadProvider(cache_dir=tmp_path)
+    env3 = make_env(scenario, third)
+    with caplog.at_level(logging.WARNING, logger="ev_agents.schedules"):
+        env3.reset(options={"day": day})
+    assert third.n_solves == 1 and "unusable day-ahead cache file" in caplog.text
+    assert json.loads(files[0].read_text())["format"] == "tsodso-day-ahead-cache"
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+
+
+def test_bad_input_gives_clear_errors(scenario: dict, provider: DayAheadProvider) -> None:
+    env = make_env(scenario, provider)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.core.step_arrays(np.zeros((N_EV, 3)))
+    env.reset(seed=1)
+    with pytest.raises(ActionError, match=r"shape \(12, 3\)"):
+        env.core.step_arrays(np.zeros((N_EV, 2)))
+    bad = np.zeros((N_EV, 3))
+    bad[4, 2] = np.nan
+    with pytest.raises(ActionError, match=r"ev0004.*NaN"):
+        env.core.step_arrays(bad)
+    acts = {a: np.zeros(3) for a in env.agents}
+    acts["ev0003"] = np.zeros(4)
+    with pytest.raises(ActionError, match="ev0003"):
+        env.step(acts)
+    acts["ev0003"] = [0.0, np.nan, 0.0]
+    with pytest.raises(ActionError, match="ev0003"):
+        env.step(acts)
+    del acts["ev0003"]
+    with pytest.raises(ActionError, match=r"missing.*ev0003"):
+        env.step(acts)
+    assert env.core.tick == 0  # nothing was applied
+    with pytest.raises(EnvConfigError, match="test split"):
+        env.reset(options={"day": dt.date(2016, 12, 7)})
+    with pytest.raises(EnvConfigError, match="split"):
+        make_env(scenario, provider, split="test", days=[dt.date(2016, 3, 2)])
+    with pytest.raises(EnvConfigError, match="unknown features"):
+        make_env(scenario, provider, obs_layout=("energy_kwh", "speed_kmh"))
+    with pytest.raises(EnvConfigError, match="stations"):
+        TsoDsoEvEnv({**scenario, "dso": {**scenario["dso"], "stations": []}}, provider=provider)
+
+
+def test_defaults_splits_and_scenario_section(scenario: dict, provider: DayAheadProvider) -> None:
+    env = TsoDsoEvEnv(scenario)  # no provider: the default TSO case (nothing solved yet)
+    assert env.core.provider.case_path.resolve() == default_case_path().resolve()
+    assert env.core.provider.case_path.resolve() == (ROOT / "config/cases/tso_6bus.yaml")
+    assert len(env.possible_agents) == (scenario.get("ev", {}).get("n_ev") or 120)
+    train = TsoDsoEvEnv(scenario, n_ev=4, provider=provider)
+    test = TsoDsoEvEnv(scenario, n_ev=4, provider=provider, split="test")
+    assert len(train.core.days) == 335 and all(d.month < 12 for d in train.core.days)
+    assert len(test.core.days) == 31 and all(d.month == 12 for d in test.core.days)
+    sc = {**scenario, "ev": {**scenario["ev"], "n_ev": 7, "kappa_gbp_per_kw_h": 0.3}}
+    env = TsoDsoEvEnv(sc, provider=provider)
+    assert len(env.possible_agents) == 7 and env.core.kappa_gbp_per_kw_h == 0.3
+
+
+def test_unwritable_cache_keeps_the_schedule(scenario: dict, tmp_path: Path, caplog) -> None:
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    provider = DayAheadProvider(cache_dir=blocker / "day_ahead")
+    env = make_env(scenario, provider)
+    with caplog.at_level(logging.WARNING, logger="ev_agents.schedules"):
+        env.reset(options={"day": DAYS[1]})
+    assert "cannot write the day-ahead cache" in caplog.text
+    assert env.core.schedule.cache_path is None and provider.n_solves == 1
+    env.core.step_arrays(np.zeros((N_EV, 3)))  # the solved schedule is used all the same
