@@ -236,3 +236,20 @@ def test_price_following_policy():
         make_rule_policy("greedy")
     with pytest.raises(ValueError, match="needs observation features"):
         PriceFollowingPolicy(obs_layout=("energy_kwh",))
+
+
+def test_checkpoint_carries_the_weights_sha256_and_detects_tampering(tmp_path) -> None:
+    import torch
+
+    from ev_agents.policy import ActorCritic, load_policy, save_policy, state_dict_sha256
+
+    policy = ActorCritic(seed=5)
+    path = save_policy(tmp_path / "p.pt", policy, {"scenario": "s", "training_command": "t"})
+    loaded = load_policy(path)
+    assert loaded.metadata["state_dict_sha256"] == state_dict_sha256(policy.state_dict())
+    blob = torch.load(path, weights_only=True)
+    first = next(iter(blob["state_dict"]))
+    blob["state_dict"][first] = blob["state_dict"][first] + 1.0
+    torch.save(blob, path)
+    with pytest.raises(PolicyFileError, match="state_dict_sha256"):
+        load_policy(path)

@@ -300,8 +300,9 @@ def save_policy(
         created_utc=meta.get("created_utc")
         or dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     )
-    _check_plain(meta, "metadata")
     state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
+    meta["state_dict_sha256"] = state_dict_sha256(state)
+    _check_plain(meta, "metadata")
     blob = {
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
@@ -392,10 +393,25 @@ def load_policy(
             raise PolicyFileError(f"{p}: tensor {k!r} has shape {got}, expected {tuple(v.shape)}")
         if not torch.isfinite(state[k]).all():
             raise PolicyFileError(f"{p}: tensor {k!r} contains NaN or inf")
+    if "state_dict_sha256" in meta and meta["state_dict_sha256"] != state_dict_sha256(state):
+        raise PolicyFileError(
+            f"{p}: the weights do not match the state_dict_sha256 in its "
+            "metadata (the file was altered or damaged); re-export it"
+        )
     policy.load_state_dict(state, strict=True)
     policy.metadata = dict(meta)
     policy.eval()
     return policy
+
+
+def state_dict_sha256(state: Mapping[str, torch.Tensor]) -> str:
+    """SHA-256 over the tensors (names, dtypes, shapes, bytes) in key order: the weights' id."""
+    h = hashlib.sha256()
+    for key in sorted(state):
+        t = state[key].detach().cpu().contiguous()
+        h.update(f"{key}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()
 
 
 def policy_sha256(path: str | os.PathLike[str]) -> str:
