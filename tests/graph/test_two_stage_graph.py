@@ -149,10 +149,16 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
         [sched] = peer.schedule[-1:]
         limit = sched.f0_hz - sched.max_deviation_hz
         period = int(np.argmax(np.asarray(sched.ev_reserve_mw)))
-        full = peer.call(SimulateContingency, "/tso/simulate_contingency",
-                         SimulateContingency.Request(period=period, ev_delivery_fraction=1.0))
-        half = peer.call(SimulateContingency, "/tso/simulate_contingency",
-                         SimulateContingency.Request(period=period, ev_delivery_fraction=0.5))
+        full = peer.call(
+            SimulateContingency,
+            "/tso/simulate_contingency",
+            SimulateContingency.Request(period=period, ev_delivery_fraction=1.0),
+        )
+        half = peer.call(
+            SimulateContingency,
+            "/tso/simulate_contingency",
+            SimulateContingency.Request(period=period, ev_delivery_fraction=0.5),
+        )
         assert full.success and half.success, (full.message, half.message)
         assert full.nadir_hz >= limit - 1e-3 and full.rocof_hz_per_s <= sched.rocof_limit_hz_per_s
         assert half.nadir_hz < full.nadir_hz and len(full.time_s) == len(full.frequency_hz) > 100
