@@ -1,5 +1,6 @@
-# Scalability setting (paper Sec. V.D): modified IEEE 69-bus feeder (matpower case69.m) with eight
-# charging-station groups, one December test day. Sizes and reasons: dso_node.distflow.default_setup.
+# Scalability setting (paper Sec. V.D): the modified 6-bus transmission network, the modified IEEE
+# 69-bus feeder (matpower case69.m) with eight charging-station groups and 500 EVs, one December
+# test day. Feeder sizes and reasons: dso_node.distflow.default_setup.
 name: ieee69_test_day
 seed: 7
 day: 2016-12-07
@@ -26,4 +27,16 @@ dso:
     - {name: cs6, kind: home, bus: 50}
     - {name: cs7, kind: home, bus: 65}
     - {name: cs8, kind: office, bus: 61}
-  substation_price: {source: constant, gbp_per_kwh: 0.12}
+  substation_price: {source: tso}
+tso:
+  enabled: true
+  case: ../cases/tso_6bus.yaml
+  time_limit_s: 180.0      # 500 agents: SCIP needs longer than the 33-bus setting's 30 s
+  mip_gap: 0.01
+ev:
+  n_ev: 500
+  fleet:
+    cohort_size: 12        # 500 x 12 = 6,000 vehicles at the TSO, as in ieee33_test_day.yaml
+  hosts: per_station
+  policy: rule:price_following
+  kappa_gbp_per_kw_h: 0.05
