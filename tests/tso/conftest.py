@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import datetime as dt
 import sys
 from pathlib import Path
 
@@ -14,14 +13,16 @@ for p in (HERE, REPO / "ros_ws/src/tso_node", REPO / "ros_ws/src/tsodso_core"):
     if str(p) not in sys.path:  # until the lead's setup.py files exist
         sys.path.insert(0, str(p))
 
-from tso_synthetic_fleet import synthetic_forecast  # noqa: E402
+from tso_synthetic_fleet import (  # noqa: E402
+    CASE_YAML,
+    DAY,
+    SHORT_FIRST,
+    SHORT_T,
+    synthetic_forecast,
+)
 
 from tso_node.case import load_tso_case  # noqa: E402
 from tso_node.fcuc import solve_day_ahead  # noqa: E402
-
-CASE_YAML = REPO / "config/cases/tso_6bus.yaml"
-DAY = dt.date(2016, 12, 15)  # a December (test) day, as in the paper
-SHORT_FIRST, SHORT_T = 36, 12  # 09:00-12:00
 
 
 @pytest.fixture(scope="session")

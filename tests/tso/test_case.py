@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import CASE_YAML, DAY
+from tso_synthetic_fleet import CASE_YAML, DAY
 
 from tso_node.case import CaseError, load_tso_case, matpower_case_path
 

@@ -6,8 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import CASE_YAML, DAY, SHORT_FIRST, SHORT_T
-from tso_synthetic_fleet import synthetic_forecast
+from tso_synthetic_fleet import CASE_YAML, DAY, SHORT_FIRST, SHORT_T, synthetic_forecast
 
 from tso_node.case import PERIOD_H, load_tso_case
 from tso_node.fcuc import (

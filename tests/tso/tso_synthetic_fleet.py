@@ -7,11 +7,20 @@ The real fleet (ev_agents) is another engineer's; this one only has to be plausi
 
 from __future__ import annotations
 
+import datetime as dt
+from pathlib import Path
+
 import numpy as np
 
 from tsodso_core.ev_forecast import EvFleetForecast
 
 PERIODS = 96
+
+
+# Shared by the TSO tests (a uniquely named module: several test folders have a conftest.py).
+CASE_YAML = Path(__file__).resolve().parents[2] / "config/cases/tso_6bus.yaml"
+DAY = dt.date(2016, 12, 15)  # a December (test) day, as in the paper
+SHORT_FIRST, SHORT_T = 36, 12  # 09:00-12:00
 
 
 def _period(hour: np.ndarray) -> np.ndarray:

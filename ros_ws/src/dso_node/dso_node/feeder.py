@@ -16,15 +16,14 @@ Neither case carries a thermal rating (case33bw has ``max_i_ka = 99999``, case69
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import re
 from collections import deque
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tsodso_core import matpower
 
 FEEDERS = ("ieee33", "ieee69")
 
@@ -251,44 +250,21 @@ def _read_case33bw(default_ampacity_a: float) -> Feeder:
     )  # fmt: skip
 
 
-def case69_path() -> Path:
-    """Path of ``case69.m`` inside the installed ``matpower`` package."""
-    spec = importlib.util.find_spec("matpower")
-    if spec is None or not spec.submodule_search_locations:
-        raise FeederError(
-            "the matpower package is not installed: install it (pip install matpower)"
-        )
-    for loc in spec.submodule_search_locations:
-        p = Path(loc) / "data" / "case69.m"
-        if p.exists():
-            return p
-    raise FeederError("case69.m not found in the matpower package: reinstall matpower")
-
-
-def _mpc_matrix(text: str, field: str) -> np.ndarray:
-    m = re.search(rf"mpc\.{field}\s*=\s*\[(.*?)\];", text, re.S)
-    if m is None:
-        raise FeederError(f"case69.m has no mpc.{field} matrix: the file format changed")
-    rows = []
-    for line in m.group(1).splitlines():
-        line = line.split("%")[0].strip().rstrip(";")
-        if line:
-            rows.append([float(v) for v in line.split()])
-    return np.array(rows)
-
-
 def _read_case69(default_ampacity_a: float) -> Feeder:
-    text = case69_path().read_text()
-    m = re.search(r"mpc\.baseMVA\s*=\s*([0-9.eE+-]+)\s*;", text)
-    if m is None:
-        raise FeederError("case69.m has no mpc.baseMVA: the file format changed")
-    base_mva = float(m.group(1))
+    try:
+        text = matpower.case_path("case69").read_text()
+        mpc = matpower.read_case("case69")
+        bus, branch = (
+            matpower.matrix(mpc, "case69", "bus"),
+            matpower.matrix(mpc, "case69", "branch"),
+        )
+    except matpower.MatpowerCaseError as exc:
+        raise FeederError(str(exc)) from None
+    base_mva = float(mpc["baseMVA"])
     # The file gives r, x in ohms and Pd, Qd in kW/kvar and converts them in code; make sure that
     # is still so before applying the same conversion.
     if "Vbase^2 / Sbase" not in text or "/ 1e3" not in text:
         raise FeederError("case69.m no longer states ohms and kW: update _read_case69")
-    bus = _mpc_matrix(text, "bus")
-    branch = _mpc_matrix(text, "branch")
     base_kv = float(bus[0, 9])
     bus_numbers = tuple(int(b) for b in bus[:, 0])
     pos = {b: k for k, b in enumerate(bus_numbers)}

@@ -16,36 +16,17 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from dso_node.day import DsoDay, PriceError, substation_prices, tick_time, tso_price_gbp_per_kwh
 from dso_node.distflow import TickResult
+from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
-
-QOS_CLOCK = QoSProfile(
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_LAST,
-)
-QOS_STATE = QoSProfile(
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_LAST,
-)
-QOS_LATCHED = QoSProfile(
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST,
-)
 
 # name -> (type, default, description)
 PARAMETERS = {
@@ -102,9 +83,7 @@ class DsoNode(Node):
 
     def __init__(self) -> None:
         super().__init__("dso_node")
-        for name, (ptype, default, doc) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=doc))
-        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        p = declare_parameters(self, PARAMETERS)
         self.p = p
         overrides = {
             k: v
@@ -118,9 +97,9 @@ class DsoNode(Node):
         self.dispatch: dict[int, dict[str, EvDispatch]] = {}
         self.schedule: DayAheadSchedule | None = None
 
-        self.clock_pub = self.create_publisher(Clock, "/clock", QOS_CLOCK)
-        self.state_pub = self.create_publisher(GridState, "/dso/grid_state", QOS_STATE)
-        self.create_subscription(EvDispatch, "/ev/dispatch", self._on_dispatch, QOS_STATE)
+        self.clock_pub = self.create_publisher(Clock, "/clock", QOS_STREAM)
+        self.state_pub = self.create_publisher(GridState, "/dso/grid_state", QOS_STREAM)
+        self.create_subscription(EvDispatch, "/ev/dispatch", self._on_dispatch, QOS_STREAM)
         self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
         run_dir = Path(p["run_dir"]) if p["run_dir"] else None
         self.run_dir = run_dir

@@ -17,11 +17,10 @@ import numpy as np
 import rclpy
 import torch
 from builtin_interfaces.msg import Time
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from dso_node.day import tick_time, tso_price_gbp_per_kwh
@@ -34,22 +33,10 @@ from ev_agents.host import (
     load_checked_policy,
     save_state,
 )
+from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
 from tsodso_msgs.srv import LoadPolicy
-
-QOS_RELIABLE = QoSProfile(
-    depth=100,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_LAST,
-)
-QOS_LATCHED = QoSProfile(
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST,
-)
 
 PARAMETERS = {
     "scenario": (ParameterType.PARAMETER_STRING, "", "resolved scenario YAML of the run"),
@@ -83,9 +70,7 @@ class EvHostNode(Node):
 
     def __init__(self) -> None:
         super().__init__("ev_host")
-        for name, (ptype, default, doc) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=doc))
-        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        p = declare_parameters(self, PARAMETERS)
         self.scenario = load_scenario(p["scenario"])
         stations = [s.strip() for s in p["stations"].split(",") if s.strip()]
         ev_ids = [e.strip() for e in p["ev_ids"].split(",") if e.strip()]
@@ -107,8 +92,8 @@ class EvHostNode(Node):
         self.pub = None
         self.deferred: tuple[int, Time] | None = None
         self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
-        self.create_subscription(Clock, "/clock", self._on_clock, QOS_RELIABLE)
-        self.create_subscription(GridState, "/dso/grid_state", self._on_grid_state, QOS_RELIABLE)
+        self.create_subscription(Clock, "/clock", self._on_clock, QOS_STREAM)
+        self.create_subscription(GridState, "/dso/grid_state", self._on_grid_state, QOS_STREAM)
         self.create_service(LoadPolicy, "~/load_policy", self._on_load_policy)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if not self.need_tso:
@@ -139,7 +124,7 @@ class EvHostNode(Node):
         self.host.start(None if prices is None else float(prices[0]))
         self._day_prices = prices
         self._prime(self.policy)
-        self.pub = self.create_publisher(EvDispatch, "/ev/dispatch", QOS_RELIABLE)
+        self.pub = self.create_publisher(EvDispatch, "/ev/dispatch", QOS_STREAM)
         self.ready = True
         self.get_logger().info(
             f"ready: {self.host.n} EVs at buses "

@@ -11,12 +11,13 @@ from __future__ import annotations
 import copy
 import datetime as dt
 import functools
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tsodso_core import matpower
 
 PERIODS_PER_DAY = 96
 PERIOD_H = 0.25
@@ -151,37 +152,21 @@ class TsoCase:
 
 def matpower_case_path(name: str) -> Path:
     """Path of a MATPOWER case file shipped in the installed ``matpower`` package."""
-    import matpower  # imported lazily: only its data directory is needed
-
-    path = Path(matpower.__file__).resolve().parent / "data" / f"{name}.m"
-    if not path.exists():
-        raise CaseError(
-            f"network.matpower_case: no file {path.name} in the matpower package "
-            f"({path.parent}); use the name of a case shipped there, e.g. case6ww"
-        )
-    return path
+    try:
+        return matpower.case_path(name)
+    except matpower.MatpowerCaseError as exc:
+        raise CaseError(f"network.matpower_case: {exc}") from None
 
 
-@functools.lru_cache(maxsize=8)
 def read_matpower_case(name: str) -> dict[str, Any]:
-    """Parse ``baseMVA`` and the bus/gen/branch/gencost matrices of a MATPOWER case file."""
-    text = matpower_case_path(name).read_text()
-    out: dict[str, Any] = {}
-    base = re.search(r"mpc\.baseMVA\s*=\s*([0-9.eE+-]+)", text)
-    if base is None:
-        raise CaseError(f"{name}.m has no mpc.baseMVA")
-    out["baseMVA"] = float(base.group(1))
-    for key in ("bus", "gen", "branch", "gencost"):
-        m = re.search(rf"mpc\.{key}\s*=\s*\[(.*?)\];", text, re.S)
-        if m is None:
-            raise CaseError(f"{name}.m has no mpc.{key} matrix")
-        rows = []
-        for line in m.group(1).splitlines():
-            line = line.split("%")[0].strip().rstrip(";")
-            if line:
-                rows.append([float(v) for v in line.replace(";", " ").split()])
-        out[key] = np.array(rows)
-    return out
+    """``baseMVA`` and the bus/gen/branch/gencost matrices of a MATPOWER case file."""
+    try:
+        mpc = matpower.read_case(name)
+        return {"baseMVA": mpc["baseMVA"]} | {
+            key: matpower.matrix(mpc, name, key) for key in ("bus", "gen", "branch", "gencost")
+        }
+    except matpower.MatpowerCaseError as exc:
+        raise CaseError(f"network.matpower_case: {exc}") from None
 
 
 def _simbench_dir(dataset: str) -> Path:

@@ -15,33 +15,20 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from tso_node.day_ahead import DayAheadPlanner, message_fields, summary_lines
 from tso_node.fcuc import DayAheadResult
 from tso_node.figures import plot_day_ahead
 from tso_node.frequency import simulate_schedule_period
+from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters
 from tsodso_core.runfolder import write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule
 from tsodso_msgs.srv import SimulateContingency, SolveDayAhead
-
-QOS_LATCHED = QoSProfile(
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    history=HistoryPolicy.KEEP_LAST,
-)
-QOS_CLOCK = QoSProfile(
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-    history=HistoryPolicy.KEEP_LAST,
-)
 
 PARAMETERS = {
     "scenario": (ParameterType.PARAMETER_STRING, "", "resolved scenario YAML of the run"),
@@ -70,9 +57,7 @@ class TsoNode(Node):
 
     def __init__(self) -> None:
         super().__init__("tso_node")
-        for name, (ptype, default, doc) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=doc))
-        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        p = declare_parameters(self, PARAMETERS)
         self.scenario = load_scenario(p["scenario"], {"day": p["day"]} if p["day"] else None)
         self.planner = DayAheadPlanner.from_scenario(self.scenario)
         if p["time_limit_s"] > 0:
@@ -84,7 +69,7 @@ class TsoNode(Node):
         self.pub = self.create_publisher(DayAheadSchedule, "/tso/day_ahead", QOS_LATCHED)
         self.create_service(SolveDayAhead, "/tso/solve_day_ahead", self._on_solve)
         self.create_service(SimulateContingency, "/tso/simulate_contingency", self._on_contingency)
-        self.create_subscription(Clock, "/clock", self._on_clock, QOS_CLOCK)
+        self.create_subscription(Clock, "/clock", self._on_clock, QOS_STREAM)
 
     # --- solving and publishing -------------------------------------------------------------
     def solve_and_publish(self, day: dt.date) -> DayAheadSchedule:
