@@ -63,6 +63,7 @@ from ev_agents.dispatch import (
 )
 from ev_agents.fleet import TICK_H, TICKS_PER_DAY, Fleet, FleetConfig
 from ev_agents.policy import OBS_LAYOUT, build_observations
+from ev_agents.scenario_fleet import stations_from_scenario
 from ev_agents.schedules import DayAheadProvider, DaySchedule
 
 DEFAULT_N_EV = 120  # the paper's case study (Sec. V.A): 120 EVs on the 33-bus feeder
@@ -103,17 +104,6 @@ def _check_scenario(scenario: Any) -> None:
         raise EnvConfigError(
             "scenario has no dso.stations: add charging-station groups {name, kind, bus}"
         )
-
-
-def stations_from_scenario(scenario: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """The fleet's station list from ``dso.stations`` ({name, kind, bus} → {name, type, bus})."""
-    out = []
-    for s in scenario["dso"]["stations"]:
-        st = {"name": s["name"], "type": s.get("kind", s.get("type")), "bus": s["bus"]}
-        if s.get("n_ev") is not None:
-            st["n_ev"] = s["n_ev"]
-        out.append(st)
-    return out
 
 
 def fleet_for_env(
