@@ -284,3 +284,21 @@ def test_live_host_matches_the_environment(scenario: dict, provider: DayAheadPro
         res = core.last_result
         _, rw, _ = host.settle(res.p_lmp_gbp_per_kwh, res.q_lmp_gbp_per_kvarh)
         np.testing.assert_allclose(rw.total_gbp, rewards, rtol=0, atol=1e-12)
+
+
+def test_infeasible_days_are_skipped_and_remembered(scenario: dict, tmp_path: Path) -> None:
+    """A day the TSO proves infeasible is remembered next to the cache; drawing skips it, and
+    forcing it raises with the reason."""
+    from ev_agents.schedules import DayInfeasibleError
+
+    bad = dt.date(2016, 9, 14)  # its 8-tick FC-UC is infeasible with the default case
+    provider = DayAheadProvider(cache_dir=tmp_path)
+    with pytest.raises(EnvConfigError, match="every day"):
+        make_env(scenario, provider, days=(bad,)).core.reset_arrays()
+    assert len(list(tmp_path.glob(f"{bad.isoformat()}-*.infeasible"))) == 1
+    env = make_env(scenario, provider, days=(bad, DAYS[0]))
+    days = {env.core.reset_arrays()[1]["day"] for _ in range(4)}
+    assert days == {DAYS[0].isoformat()}
+    assert provider.n_solves == 1  # the bad day's verdict came from disk, not a new solve
+    with pytest.raises(DayInfeasibleError, match=f"FC-UC of {bad} is infeasible"):
+        env.core.reset_arrays(day=bad)

@@ -179,6 +179,14 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
         swapped_at = peer.tick()
         new_sha = reply.policy_sha256
         assert new_sha != old_sha
+        from rcl_interfaces.srv import GetParameters
+
+        got = peer.call(
+            GetParameters,
+            "/ev_host_home/get_parameters",
+            GetParameters.Request(names=["policy_path"]),
+        )
+        assert got.values[0].string_value == good.name  # the parameter follows the service
         # ... and through the policy_path parameter of the other host.
         param = Parameter(
             name="policy_path",

@@ -39,6 +39,7 @@ TSO sees only (``EvFleetForecast``); the feeder sees the agents' own kW, summed 
 from __future__ import annotations
 
 import datetime as dt
+import logging
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar, Literal
 
@@ -64,7 +65,7 @@ from ev_agents.dispatch import (
 from ev_agents.fleet import TICK_H, TICKS_PER_DAY, Fleet, FleetConfig
 from ev_agents.policy import OBS_LAYOUT, build_observations
 from ev_agents.scenario_fleet import stations_from_scenario
-from ev_agents.schedules import DayAheadProvider, DaySchedule
+from ev_agents.schedules import DayAheadProvider, DayInfeasibleError, DaySchedule
 
 DEFAULT_N_EV = 120  # the paper's case study (Sec. V.A): 120 EVs on the 33-bus feeder
 DEFAULT_KAPPA_GBP_PER_KW_H = 0.05  # κ of eq. reward dso; the scenario schema's default
@@ -85,6 +86,8 @@ _OBS_BOUNDS: dict[str, tuple[float, float]] = {
     "energy_needed_kwh": (0.0, np.inf),
 }
 REWARD_PARTS = ("fr_revenue_gbp", "penalty_gbp", "p_cost_gbp", "q_revenue_gbp")
+
+LOG = logging.getLogger(__name__)
 
 
 class EnvConfigError(ValueError):
@@ -206,6 +209,7 @@ class VectorEnvCore:
             ) from None
         self.n_bus = feeder.n_bus
         self._rng = np.random.default_rng(int(scenario["seed"]))
+        self.infeasible_days: set[dt.date] = set()
         self.dso: DsoDay | None = None
         self.fleet_day: FleetDay | None = None
         self.schedule: DaySchedule | None = None
@@ -298,11 +302,11 @@ class VectorEnvCore:
                 raise EnvConfigError(f"seed must be an integer >= 0, got {seed!r}")
             self._rng = np.random.default_rng(int(seed))
         if day is None:
-            day = self.days[int(self._rng.integers(len(self.days)))]
+            day, plan, schedule = self._draw_feasible_day()
         else:
             day = self._check_day_in_split(day)
-        plan = self.fleet.day(day)
-        schedule = self.provider.schedule(self.fleet.forecast(plan), day, self.n_ticks)
+            plan = self.fleet.day(day)
+            schedule = self.provider.schedule(self.fleet.forecast(plan), day, self.n_ticks)
         if schedule.agent_ids != self.agent_ids or schedule.n_periods < self.n_ticks:
             raise RuntimeError("the provider returned a schedule for other agents or horizon")
         dso = DsoDay({**self.scenario, "day": day})
@@ -320,6 +324,31 @@ class VectorEnvCore:
         return self._observe(), info
 
     # ---------------------------------------------------------------- step
+    def _draw_feasible_day(self) -> tuple[dt.date, Any, DaySchedule]:
+        """Draw a day of the split whose day-ahead problem is feasible.
+
+        Days the TSO proves infeasible (its security constraints cannot all be met with this
+        case and fleet) are skipped with a warning and remembered in ``infeasible_days``.
+        """
+        candidates = [d for d in self.days if d not in self.infeasible_days]
+        while candidates:
+            day = candidates[int(self._rng.integers(len(candidates)))]
+            plan = self.fleet.day(day)
+            try:
+                return (
+                    day,
+                    plan,
+                    self.provider.schedule(self.fleet.forecast(plan), day, self.n_ticks),
+                )
+            except DayInfeasibleError as exc:
+                LOG.warning("skipping %s: %s", day, exc)
+                self.infeasible_days.add(day)
+                candidates.remove(day)
+        raise EnvConfigError(
+            f"every day of the environment's {len(self.days)} days is "
+            "infeasible for the TSO: relax the case's frequency limits"
+        )
+
     def check_actions(self, actions: Any) -> np.ndarray:
         """Actions as float (n, 3); wrong shape or NaN raise ActionError naming the agents."""
         try:

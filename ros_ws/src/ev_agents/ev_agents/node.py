@@ -78,6 +78,7 @@ class EvHostNode(Node):
         self.policy_dir = Path(p["policy_dir"])
         self.policy, self.policy_sha = load_checked_policy(p["policy_path"], self.policy_dir)
         self.pending_policy: tuple[object, str] | None = None
+        self._syncing_parameter = False
         self.run_dir = Path(p["run_dir"]) if p["run_dir"] else None
         self.state_path = None
         if self.run_dir is not None:
@@ -212,9 +213,17 @@ class EvHostNode(Node):
     ) -> LoadPolicy.Response:
         response.success, response.message, response.policy_sha256 = self._swap(request.path)
         self.get_logger().info(response.message)
+        if response.success:  # keep the parameter telling the truth (without a second load)
+            self._syncing_parameter = True
+            try:
+                self.set_parameters([Parameter("policy_path", value=request.path)])
+            finally:
+                self._syncing_parameter = False
         return response
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        if self._syncing_parameter:
+            return SetParametersResult(successful=True)
         for param in params:
             if param.name == "policy_path":
                 ok, message, _ = self._swap(str(param.value))

@@ -57,6 +57,10 @@ class ScheduleError(ValueError):
     """A day-ahead schedule (or its cache file) cannot serve stage 2; the message says why."""
 
 
+class DayInfeasibleError(ScheduleError):
+    """The TSO proved a day's security constraints infeasible (remembered next to the cache)."""
+
+
 def repo_root() -> Path:
     """The tsodso checkout: ``$TSODSO_ROOT`` (set by scripts/env.sh) or this file's checkout."""
     env = os.environ.get("TSODSO_ROOT")
@@ -372,6 +376,9 @@ class DayAheadProvider:
             self.n_memory_hits += 1
             return self._memory[key]
         path = self.cache_file(key, day)
+        marker = path.with_suffix(".infeasible")
+        if marker.exists():
+            raise DayInfeasibleError(marker.read_text())
         sched = self._load(path, key, fc.agent_ids)
         if sched is not None:
             self.n_disk_loads += 1
@@ -409,10 +416,20 @@ class DayAheadProvider:
             fc.n_agents,
         )
         t0 = time.perf_counter()
+        from tso_node.fcuc import SecurityInfeasibleError
+
         try:
             result = solve_day_ahead(
                 self.case, fc, day, first_period=first_period, **self.solver_options
             )
+        except SecurityInfeasibleError as exc:
+            message = f"the day-ahead FC-UC of {day} is infeasible: {exc}"
+            try:  # remembered, so a training loop does not solve this day again
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.with_suffix(".infeasible").write_text(message)
+            except OSError:
+                pass
+            raise DayInfeasibleError(message) from exc
         except Exception as exc:
             exc.add_note(f"while solving the day-ahead schedule of {day} for the EV environment")
             raise
