@@ -416,12 +416,26 @@ class DayAheadProvider:
             fc.n_agents,
         )
         t0 = time.perf_counter()
-        from tso_node.fcuc import SecurityInfeasibleError
+        from tso_node.fcuc import CommitmentTimeoutError, SecurityInfeasibleError
 
         try:
-            result = solve_day_ahead(
-                self.case, fc, day, first_period=first_period, **self.solver_options
-            )
+            try:
+                result = solve_day_ahead(
+                    self.case, fc, day, first_period=first_period, **self.solver_options
+                )
+            except CommitmentTimeoutError:
+                # No incumbent yet is a matter of time, not of the day: try once, 4x longer.
+                longer = {
+                    **self.solver_options,
+                    "time_limit_s": 4.0 * self.solver_options["time_limit_s"],
+                }
+                LOG.warning(
+                    "no commitment for %s within %s s; retrying with %s s",
+                    day,
+                    self.solver_options["time_limit_s"],
+                    longer["time_limit_s"],
+                )
+                result = solve_day_ahead(self.case, fc, day, first_period=first_period, **longer)
         except SecurityInfeasibleError as exc:
             message = f"the day-ahead FC-UC of {day} is infeasible: {exc}"
             try:  # remembered, so a training loop does not solve this day again

@@ -733,6 +733,12 @@ def _solve_mip(m: _Model, time_limit_s: float, mip_gap: float) -> dict[str, Any]
                 scip_params={"limits/time": float(time_limit_s), "limits/gap": float(mip_gap)},
             )
     except cp.error.SolverError as exc:
+        # cvxpy reports SCIP's "time limit without any solution" as a solver failure.
+        if time.perf_counter() - t0 >= 0.95 * float(time_limit_s):
+            raise CommitmentTimeoutError(
+                f"SCIP found no feasible commitment within time_limit_s={time_limit_s}; "
+                "raise time_limit_s (tso.time_limit_s in the scenario)"
+            ) from exc
         raise SolverError(f"SCIP failed on the FC-UC: {exc}") from exc
     wall = time.perf_counter() - t0
     stats = prob.solver_stats.extra_stats or {}
