@@ -26,12 +26,12 @@ def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> li
             "tso_wait_s": run["tso_wait_s"],
             "wait_for_subscribers": run["wait_for_subscribers"],
             "wait_for_subscribers_s": run["wait_for_subscribers_s"],
-            "expected_hosts": ",".join(str(h) for h in run["external_hosts"]),
         },
         required=True,
         ends_run=True,
     )
     nodes = [dso, *_ev_hosts(scenario, common)]
+    # The DSO waits each tick for the launched hosts and for any started outside the launcher.
     hosts = [n.name for n in nodes[1:]] + [str(h) for h in run["external_hosts"]]
     dso.parameters["expected_hosts"] = ",".join(hosts)
     if scenario["tso"]["enabled"]:
