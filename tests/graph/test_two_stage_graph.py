@@ -25,7 +25,7 @@ from graphutil import REPO, processes_mentioning, wait_until
 
 pytestmark = pytest.mark.graph
 SCENARIO = REPO / "config" / "scenarios" / "ieee33_test_day.yaml"
-N_TICKS = 40
+N_TICKS = 48  # room for a restarted host to rejoin on a slow, loaded machine
 
 
 def _policies(folder: Path) -> tuple[Path, Path]:

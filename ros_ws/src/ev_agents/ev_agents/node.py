@@ -14,11 +14,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import rclpy
 import torch
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterType, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -33,7 +31,7 @@ from ev_agents.host import (
     load_checked_policy,
     save_state,
 )
-from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters
+from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters, spin_node
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
 from tsodso_msgs.srv import LoadPolicy
@@ -239,22 +237,7 @@ class EvHostNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     torch.set_num_threads(1)
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = EvHostNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 0
-    except (ScenarioError, PolicyRefusedError, ValueError) as exc:
-        print(f"ev_host: error: {exc}", file=sys.stderr, flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node("ev_host", EvHostNode, (ScenarioError, PolicyRefusedError, ValueError), args)
 
 
 if __name__ == "__main__":

@@ -14,9 +14,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
@@ -24,7 +22,7 @@ from tso_node.day_ahead import DayAheadPlanner, message_fields, summary_lines
 from tso_node.fcuc import DayAheadResult
 from tso_node.figures import plot_day_ahead
 from tso_node.frequency import simulate_schedule_period
-from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters
+from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters, spin_node
 from tsodso_core.runfolder import write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule
@@ -156,23 +154,13 @@ class TsoNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = TsoNode()
-        node.solve_and_publish(node.scenario["day"])
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 0
-    except (ScenarioError, ValueError, RuntimeError) as exc:
-        print(f"tso_node: error: {exc}", file=sys.stderr, flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(
+        "tso_node",
+        TsoNode,
+        (ScenarioError, ValueError, RuntimeError),
+        args,
+        start=lambda node: node.solve_and_publish(node.scenario["day"]),
+    )
 
 
 if __name__ == "__main__":

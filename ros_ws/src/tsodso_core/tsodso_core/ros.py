@@ -5,9 +5,13 @@ The one module of tsodso_core that imports rclpy; only ``node.py`` files import 
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable
 from typing import Any
 
+import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -36,3 +40,35 @@ def declare_parameters(node: Node, table: ParameterTable) -> dict[str, Any]:
     for name, (ptype, default, doc) in table.items():
         node.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=doc))
     return {name: node.get_parameter(name).value for name in table}
+
+
+def spin_node(
+    program: str,
+    make: Callable[[], Node],
+    errors: tuple[type[BaseException], ...],
+    args: list[str] | None = None,
+    start: Callable[[Node], None] | None = None,
+) -> int:
+    """Run a node until shutdown (the Jazzy pattern); return the process exit code.
+
+    ``start`` runs once before spinning (e.g. the first solve); an exception of ``errors`` is
+    printed as one ``<node>: error: …`` line and exits 1; Ctrl-C and external shutdown exit 0.
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = make()
+        if start is not None:
+            start(node)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    except errors as exc:
+        print(f"{program}: error: {exc}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
