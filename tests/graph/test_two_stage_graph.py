@@ -249,11 +249,15 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
     assert swapped_at <= switch <= swapped_at + 2
     # The office host swapped by parameter, died, and came back for the last ticks.
     assert office[param_at + 2] == new_sha
-    missing = [t for t in range(N_TICKS) if t not in office]
-    assert missing and missing[0] > killed_at - 2 and max(office) == N_TICKS - 1
-    assert [s.n_ev_missing for s in peer.states if s.tick in missing][1:] == [1] * (
-        len(missing) - 1
-    )
+    # The DSO's view of the outage: one host missing, over one run of ticks after the kill,
+    # over before the end. (The test's own subscriber may miss a restarted host's first
+    # messages while it discovers the new process, so the outage is read from the DSO.)
+    outage = [s.tick for s in peer.states if s.n_ev_missing]
+    assert outage and all(s.n_ev_missing in (0, 1) for s in peer.states)
+    assert outage == list(range(outage[0], outage[-1] + 1))
+    assert outage[0] >= killed_at - 1 and outage[-1] < N_TICKS - 1
+    assert all(t in office for t in range(outage[0]))  # it dispatched every tick until killed
+    assert max(office) == N_TICKS - 1
     assert "rejoined at tick" in restarted.stdout.read()
     # The run folder: day_ahead.json, ev.csv rows for every dispatched tick, the report.
     run_dir = run.run_dir()
