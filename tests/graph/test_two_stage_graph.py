@@ -177,6 +177,7 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
         )
         assert reply.success, reply.message
         swapped_at = peer.tick()
+        live_at = int(reply.message.rsplit("goes live at tick ", 1)[1])
         new_sha = reply.policy_sha256
         assert new_sha != old_sha
         from rcl_interfaces.srv import GetParameters
@@ -246,9 +247,12 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
     switch = min(t for t, h in home.items() if h == new_sha)
     assert all(h == old_sha for t, h in home.items() if t < switch)
     assert all(h == new_sha for t, h in home.items() if t >= switch)
-    assert swapped_at <= switch <= swapped_at + 2
+    assert switch == live_at >= swapped_at  # the tick the host announced, the next it ran
     # The office host swapped by parameter, died, and came back for the last ticks.
-    assert office[param_at + 2] == new_sha
+    office_switch = min(t for t, h in office.items() if h == new_sha)
+    assert param_at <= office_switch <= param_at + 3  # from the next tick it ran (peer may lag)
+    # ... and the restarted host resumed with the policy that was live when it died.
+    assert all(h == (new_sha if t >= office_switch else old_sha) for t, h in office.items())
     # The DSO's view of the outage: one host missing, over one run of ticks after the kill,
     # over before the end. (The test's own subscriber may miss a restarted host's first
     # messages while it discovers the new process, so the outage is read from the DSO.)

@@ -75,7 +75,8 @@ class EvHostNode(Node):
         self.host = EvHost(self.scenario, stations, self.get_name(), ev_ids)
         self.policy_dir = Path(p["policy_dir"])
         self.policy, self.policy_sha = load_checked_policy(p["policy_path"], self.policy_dir)
-        self.pending_policy: tuple[object, str] | None = None
+        self.policy_spec = p["policy_path"]
+        self.pending_policy: tuple[object, str, str] | None = None
         self._syncing_parameter = False
         self.run_dir = Path(p["run_dir"]) if p["run_dir"] else None
         self.state_path = None
@@ -83,8 +84,7 @@ class EvHostNode(Node):
             (self.run_dir / "hosts").mkdir(parents=True, exist_ok=True)
             self.state_path = self.run_dir / "hosts" / f"{self.get_name()}.json"
             if self.state_path.exists():
-                self.host.restore(json.loads(self.state_path.read_text()))
-                self.get_logger().info(f"resumed from {self.state_path} at tick {self.host.tick}")
+                self._resume(json.loads(self.state_path.read_text()))
         self.generator = torch.Generator().manual_seed(int(self.scenario["seed"]))
         self.need_tso = bool(self.scenario["tso"]["enabled"])
         self.ready = False
@@ -99,6 +99,25 @@ class EvHostNode(Node):
             self._become_ready(None)
 
     # --- start-up ---------------------------------------------------------------------------
+    def _resume(self, state: dict) -> None:
+        """Continue a dead host's day: its energies, and the policy that was live then."""
+        self.host.restore(state)
+        spec = state.get("policy_path", self.policy_spec)
+        if spec != self.policy_spec:
+            try:
+                self.policy, self.policy_sha = load_checked_policy(spec, self.policy_dir)
+                self.policy_spec = spec
+                self.set_parameters([Parameter("policy_path", value=spec)])
+            except PolicyRefusedError as exc:
+                self.get_logger().warning(
+                    f"the policy live before the restart is refused ({exc}); "
+                    f"running {self.policy_spec}"
+                )
+        self.get_logger().info(
+            f"resumed from {self.state_path} at tick {self.host.tick} with "
+            f"policy {self.policy_sha[:12]}"
+        )
+
     def _on_schedule(self, msg: DayAheadSchedule) -> None:
         if msg.day != self.host.day.isoformat():
             return
@@ -156,7 +175,7 @@ class EvHostNode(Node):
             skipped = self.host.idle_until(tick)
             self.get_logger().warning(f"rejoined at tick {tick}: {skipped} ticks idle")
         if self.pending_policy is not None:
-            self.policy, self.policy_sha = self.pending_policy
+            self.policy, self.policy_sha, self.policy_spec = self.pending_policy
             self.pending_policy = None
             self.get_logger().info(f"tick {tick}: policy {self.policy_sha[:12]} is live")
         d = self.host.act(self.policy, self.generator)
@@ -189,7 +208,7 @@ class EvHostNode(Node):
                 EV_COLUMNS,
                 self.host.rows(tick, d, rw, energy, self.policy_sha),
             )
-            save_state(self.state_path, self.host.state())
+            save_state(self.state_path, {**self.host.state(), "policy_path": self.policy_spec})
         if self.deferred is not None and self.deferred[0] == self.host.tick:
             deferred_tick, stamp = self.deferred
             self.deferred = None
@@ -202,7 +221,7 @@ class EvHostNode(Node):
         except PolicyRefusedError as exc:
             return False, f"refused, the old policy keeps running: {exc}", self.policy_sha
         self._prime(policy)
-        self.pending_policy = (policy, sha)
+        self.pending_policy = (policy, sha, spec)
         live_at = self.host.tick + (self.host.pending is not None)
         return True, f"policy {sha[:12]} goes live at tick {live_at}", sha
 
