@@ -69,7 +69,19 @@ def _collect(run, listener: Listener, n: int, timeout_s: float) -> None:
 
 def test_dso_day_through_the_launcher(launch, listener: Listener) -> None:
     n = 6
-    run = launch(str(SCENARIO), "--ticks", str(n), "--set", "run.wait_for_subscribers=1")
+    # Paced at 0.1 s per tick: /clock and /dso/grid_state are matched by discovery separately,
+    # and at full speed a late /clock match could miss more than the first tick.
+    run = launch(
+        str(SCENARIO),
+        "--ticks",
+        str(n),
+        "--pacing",
+        "realtime",
+        "--rtf",
+        "9000",
+        "--set",
+        "run.wait_for_subscribers=1",
+    )
     _collect(run, listener, n, timeout_s=90)
     assert run.wait(60) == 0, run.output
     states = listener.states

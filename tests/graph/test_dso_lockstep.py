@@ -45,7 +45,6 @@ def peers(ros_domain: int):
     )
     sched.lmp_gbp_per_mwh = LMP.ravel()
     node.create_publisher(DayAheadSchedule, "/tso/day_ahead", latched).publish(sched)
-    dispatch_pub = node.create_publisher(EvDispatch, "/ev/dispatch", reliable)
 
     def on_clock(msg: Clock) -> None:
         tick = (msg.clock.sec - DAY_START_S) // 900
@@ -69,6 +68,8 @@ def peers(ros_domain: int):
     states: list = []
     node.create_subscription(Clock, "/clock", on_clock, reliable)
     node.create_subscription(GridState, "/dso/grid_state", states.append, reliable)
+    # Announced last, as a real host does: the DSO starts once it sees this publisher.
+    dispatch_pub = node.create_publisher(EvDispatch, "/ev/dispatch", reliable)
     yield node, states
     node.destroy_node()
     rclpy.try_shutdown()

@@ -29,6 +29,8 @@ from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
 
 # name -> (type, default, description)
+CLOCK_REPEAT_S = 0.25  # while waiting for dispatch, /clock of the tick is repeated this often
+
 PARAMETERS = {
     "scenario": (ParameterType.PARAMETER_STRING, "", "resolved scenario YAML of the run"),
     "run_dir": (
@@ -192,10 +194,14 @@ class DsoNode(Node):
         if not self.hosts:
             return ev_p, ev_q, 0
         deadline = time.monotonic() + float(self.p["dispatch_deadline_s"])
+        repeat_at = time.monotonic() + CLOCK_REPEAT_S
         while time.monotonic() < deadline and len(
             self.dispatch.get(tick, {}).keys() & set(self.hosts)
         ) < len(self.hosts):
             executor.spin_once(timeout_sec=0.01)
+            if time.monotonic() >= repeat_at:  # a host that missed /clock gets another chance
+                self._publish_clock(tick)
+                repeat_at += CLOCK_REPEAT_S
         got = self.dispatch.pop(tick, {})
         missing = 0
         for host in self.hosts:

@@ -164,6 +164,8 @@ class EvHostNode(Node):
         tick = self._tick_of(msg.clock.sec)
         if not 0 <= tick < self.host.n_ticks or tick < self.host.tick:
             return
+        if self.host.pending is not None and tick == self.host.tick:
+            return  # the DSO repeated /clock of a tick already dispatched
         if self.host.pending is not None and tick == self.host.tick + 1:
             # /clock of t+1 overtook /dso/grid_state of t (separate topics): act once settled.
             self.deferred = (tick, msg.clock)
