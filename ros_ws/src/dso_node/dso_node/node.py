@@ -21,7 +21,14 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from dso_node.day import DsoDay, PriceError, substation_prices, tick_time, tso_price_gbp_per_kwh
+from dso_node.day import (
+    TICK_COLUMNS,
+    DsoDay,
+    PriceError,
+    substation_prices,
+    tick_time,
+    tso_price_gbp_per_kwh,
+)
 from dso_node.distflow import TickResult
 from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters
 from tsodso_core.runfolder import CsvAppender, write_json
@@ -103,13 +110,10 @@ class DsoNode(Node):
         self.state_pub = self.create_publisher(GridState, "/dso/grid_state", QOS_STREAM)
         self.create_subscription(EvDispatch, "/ev/dispatch", self._on_dispatch, QOS_STREAM)
         self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
-        run_dir = Path(p["run_dir"]) if p["run_dir"] else None
-        self.run_dir = run_dir
+        self.run_dir = Path(p["run_dir"]) if p["run_dir"] else None
         self.ticks_csv = None
-        if run_dir is not None:
-            from dso_node.day import TICK_COLUMNS
-
-            self.ticks_csv = CsvAppender(run_dir / "ticks.csv", TICK_COLUMNS)
+        if self.run_dir is not None:
+            self.ticks_csv = CsvAppender(self.run_dir / "ticks.csv", TICK_COLUMNS)
 
     # --- callbacks --------------------------------------------------------------------------
     def _on_dispatch(self, msg: EvDispatch) -> None:
