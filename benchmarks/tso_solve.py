@@ -3,6 +3,9 @@
 Targets: commitment <= 30 s and pricing <= 1 s for a 96-period day with 120 EV agents on a
 2-core machine. Prints a table and, as its last line, one JSON object of the figures.
 Run: .venv/bin/python benchmarks/tso_solve.py [--day 2016-12-15] [--time-limit 30] [--gap 0.01]
+     .venv/bin/python benchmarks/tso_solve.py --scenario config/scenarios/default.yaml
+The first form uses the seeded synthetic fleet of the TSO tests (120 agents x 50 vehicles); the
+second the fleet a scenario's TSO node sees (its day unless --day), solved as the node solves it.
 """
 
 from __future__ import annotations
@@ -16,32 +19,52 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-for p in ("ros_ws/src/tso_node", "ros_ws/src/tsodso_core", "tests/tso"):
+for p in ("ros_ws/src/tso_node", "ros_ws/src/tsodso_core", "ros_ws/src/ev_agents"):
     sys.path.insert(0, str(REPO / p))
+sys.path.insert(0, str(REPO / "ros_ws/src/dso_node"))  # the scenario's checks import it
+sys.path.insert(0, str(REPO / "tests/tso"))
 
 import numpy as np  # noqa: E402
 from tso_synthetic_fleet import synthetic_forecast  # noqa: E402  (seeded synthetic fleet)
 
 from tso_node.case import load_tso_case  # noqa: E402
+from tso_node.day_ahead import DayAheadPlanner  # noqa: E402
 from tso_node.fcuc import pricing_problem, solve_day_ahead  # noqa: E402
 from tso_node.frequency import simulate_schedule_period  # noqa: E402
+from tsodso_core.scenario import load_scenario  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--day", default="2016-12-15")
+    ap.add_argument("--day", default=None, help="ISO date (default 2016-12-15 or the scenario's)")
+    ap.add_argument("--scenario", default=None, help="use this scenario's case and fleet")
     ap.add_argument("--time-limit", type=float, default=30.0)
     ap.add_argument("--gap", type=float, default=0.01)
     ap.add_argument("--agents", type=int, default=120)
     ap.add_argument("--cohort", type=float, default=50.0)
-    ap.add_argument("--pricing-repeats", type=int, default=3)
+    ap.add_argument("--pricing-repeats", type=int, default=5)
     args = ap.parse_args()
-    day = dt.date.fromisoformat(args.day)
-    case = load_tso_case(REPO / "config/cases/tso_6bus.yaml")
-    fc = synthetic_forecast(n_agents=args.agents, cohort_size=args.cohort)
+    if args.scenario:
+        planner = DayAheadPlanner.from_scenario(load_scenario(args.scenario))
+        case = planner.case
+        day = dt.date.fromisoformat(args.day) if args.day else planner.scenario["day"]
+        fc = planner.forecast(day)
+        end_at_least_initial = False  # as the node solves it (tso_node.day_ahead)
+    else:
+        case = load_tso_case(REPO / "config/cases/tso_6bus.yaml")
+        day = dt.date.fromisoformat(args.day or "2016-12-15")
+        fc = synthetic_forecast(n_agents=args.agents, cohort_size=args.cohort)
+        end_at_least_initial = True
 
     t0 = time.perf_counter()
-    res = solve_day_ahead(case, fc, day, time_limit_s=args.time_limit, mip_gap=args.gap)
+    res = solve_day_ahead(
+        case,
+        fc,
+        day,
+        time_limit_s=args.time_limit,
+        mip_gap=args.gap,
+        ev_end_at_least_initial=end_at_least_initial,
+    )
     total_s = time.perf_counter() - t0
 
     counts = np.zeros((res.n_periods, len(case.units)))
@@ -49,7 +72,7 @@ def main() -> None:
     for gi, g in enumerate(case.units):
         counts[:, gi] = res.commitment[:, j : j + g.count].sum(axis=1)
         j += g.count
-    pp = pricing_problem(case, fc, day, counts)
+    pp = pricing_problem(case, fc, day, counts, ev_end_at_least_initial=end_at_least_initial)
     pricing_times = []
     for _ in range(args.pricing_repeats):
         t1 = time.perf_counter()
@@ -61,7 +84,8 @@ def main() -> None:
     half = simulate_schedule_period(res, t_bind, ev_delivery_fraction=0.5).nadir_hz
 
     figures = {
-        "day": args.day,
+        "day": day.isoformat(),
+        "fleet": args.scenario or f"synthetic {args.agents} x {args.cohort:g}",
         "n_periods": res.n_periods,
         "n_agents": fc.n_agents,
         "commitment_s": round(res.commitment_solve_s, 3),

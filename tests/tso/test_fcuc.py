@@ -110,6 +110,17 @@ def test_schedule_consistency(day_result, day_forecast, case):
     assert len(text) > 1000
 
 
+def test_zero_cost_renewable_sets_the_price_where_it_is_curtailed(day_result, case):
+    """Complementary slackness: a partly curtailed wind or PV farm is the marginal source of its
+    bus, so the LMP there is its (zero) cost; the day's 0 <-> ~50 GBP/MWh steps come from this."""
+    res = day_result
+    curtailed = (res.renewable_mw > 1e-3) & (res.renewable_mw < res.renewable_available_mw - 1e-3)
+    assert curtailed.any()
+    for k, ren in enumerate(case.renewables):
+        lmp = res.lmp_gbp_per_mwh[curtailed[:, k], case.bus_index(ren.bus)]
+        np.testing.assert_allclose(lmp, 0.0, atol=1e-3)
+
+
 def test_prices_match_finite_differences(case, short_forecast, short_result):
     res = short_result
     pp = pricing_problem(case, short_forecast, DAY, _counts(case, res), first_period=SHORT_FIRST)
@@ -145,6 +156,24 @@ def test_prices_match_finite_differences(case, short_forecast, short_result):
         if checked == 4:
             break
     assert checked >= 2
+
+
+def test_compact_pricing_equals_full_formulation(case, day_forecast, day_result):
+    """The compact EV block (what the TSO solves) has the printed model's optimum and prices."""
+    res = day_result
+    counts = _counts(case, res)
+    sols = {}
+    for form in ("compact", "full"):
+        pp = pricing_problem(case, day_forecast, DAY, counts, ev_form=form)
+        sol = pp.solve()
+        assert sol["status"] == "Solved"
+        sols[form] = (sol, sol["lmp_gbp_per_mwh"], sol["fr_price_gbp_per_mw_h"], sol["model"].n)
+    (c, lmp_c, lam_c, n_c), (f, lmp_f, lam_f, n_f) = sols["compact"], sols["full"]
+    assert n_c < 0.7 * n_f  # the point of it: fewer columns for the same problem
+    assert c["objective"] == pytest.approx(f["objective"], rel=1e-9)
+    np.testing.assert_allclose(lmp_c, lmp_f, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(lam_c, lam_f, rtol=1e-4, atol=1e-3)
+    # (R_ev itself is not compared: where reserve is not scarce the optimum leaves it free)
 
 
 def test_short_schedule_secure_and_binding(short_result):
@@ -190,15 +219,15 @@ def test_qss_infeasible():
 
 
 def test_time_limit_returns_incumbent(case):
-    fc = synthetic_forecast(n_agents=30, cohort_size=200.0, n_periods=48, first_period=36)
+    # a whole day with 15-min commitment and a zero gap: SCIP proves no optimum within 24 s
+    fc = synthetic_forecast(n_agents=30, cohort_size=200.0)
     res = None
-    for limit in (3.0, 6.0, 12.0):
+    for limit in (6.0, 12.0, 24.0):
         try:
             res = solve_day_ahead(
                 case,
                 fc,
                 DAY,
-                first_period=36,
                 time_limit_s=limit,
                 mip_gap=0.0,
                 commitment_block_periods=1,
@@ -207,7 +236,7 @@ def test_time_limit_returns_incumbent(case):
             break
         except CommitmentTimeoutError:
             continue
-    assert res is not None, "SCIP found no incumbent even with 12 s"
+    assert res is not None, "SCIP found no incumbent even with 24 s"
     assert res.time_limit_reached and res.commitment_status == "time_limit"
     assert res.mip_gap > 0
     assert res.commitment_solve_s == pytest.approx(limit, abs=limit)

@@ -26,7 +26,9 @@ Modelling decisions (each documented where it is implemented):
   R~ <= A P bar + P^c + P^d.
 * In the MIP the EVs of each charging-station group are aggregated into one virtual battery
   (summed power limits, summed per-agent energy bounds); the pricing SOCP has every agent exactly,
-  so the published per-agent R~ is exact for the fixed commitment.
+  so the published per-agent R~ is feasible for every agent under the fixed commitment. Both use
+  the compact EV block of _add_ev_block (the same feasible set as the printed model with a third
+  fewer columns: measured 0.99 s -> 0.56 s for the pricing SOCP of 120 agents).
 """
 
 from __future__ import annotations
@@ -257,6 +259,44 @@ def _day_inputs(case: TsoCase, fc: EvFleetForecast, day: dt.date, first_period: 
 
 
 @dataclass
+class _EvVars:
+    """Where the EV block lives in a built model (see _add_ev_block).
+
+    ev_t/ev_j: period and unit of each (t, j) pair with power (A P bar > 0); pc, pd, e: one
+    column per pair; rr: one per pair in the 'full' form, empty in the 'compact' form (there R~
+    is disaggregated afterwards, see reserve_per_unit_kw).
+    """
+
+    form: str
+    ev_t: np.ndarray  # (K,)
+    ev_j: np.ndarray  # (K,)
+    pmax_kw: np.ndarray  # (K,) A P bar of each pair
+    pc: np.ndarray  # (K,) P^c, kW per vehicle
+    pd: np.ndarray  # (K,) P^d <= 0
+    rr: np.ndarray  # (K,) or (0,) R~
+    e: np.ndarray  # energy at the end of each period: (K,) compact, (T, J) full
+    pev: np.ndarray  # (T,) P^eva, MW (+ = consumption)
+    rev: np.ndarray  # (T,) R_ev, MW
+    kw_to_mw: float  # kW per vehicle -> MW at TSO scale (cohort_size / 1000)
+
+    def reserve_per_unit_kw(self, x: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """R~ (T, J) per vehicle. Compact form: R_ev,t shared in proportion to each unit's
+        headroom A P bar + P^c + P^d (eq. ev pfr_limit_2), so every unit's R~ respects its own
+        limit and the units sum to R_ev,t exactly; the optimum does not pin the split down."""
+        out = np.zeros(shape)
+        if self.form == "full":
+            out[self.ev_t, self.ev_j] = np.maximum(x[self.rr], 0.0)
+            return out
+        head = np.maximum(self.pmax_kw + x[self.pc] + x[self.pd], 0.0)
+        out[self.ev_t, self.ev_j] = head
+        total = out.sum(axis=1)
+        r_ev_mw = np.maximum(x[self.rev], 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            frac = np.where(total > 0, r_ev_mw / (total * self.kw_to_mw), 0.0)
+        return out * np.minimum(frac, 1.0)[:, None]
+
+
+@dataclass
 class _Index:
     """Where each quantity lives in a built model."""
 
@@ -266,18 +306,127 @@ class _Index:
     r: np.ndarray  # (T, G)
     pres: np.ndarray  # (T, NR)
     theta: np.ndarray  # (T, NB)
-    ev_t: np.ndarray  # (K,) period of each EV (t, j) pair with pmax > 0
-    ev_j: np.ndarray  # (K,)
-    pc: np.ndarray  # (K,)
-    pd: np.ndarray
-    rr: np.ndarray
-    e: np.ndarray  # (T, J) energy at the end of each period (start of t+1)
-    pev: np.ndarray  # (T,) P^eva, MW (+ = consumption)
-    rev: np.ndarray  # (T,) R_ev, MW
+    ev: _EvVars
     bal_rows: np.ndarray  # (T, NB) eq rows
     qss_rows: np.ndarray  # (T,) le rows
     soc_rows: np.ndarray  # (T, 3) soc rows
     const_cost_gbp: float = 0.0
+
+
+def _add_ev_block(m: _Model, ev: _EvBlock, form: str = "compact") -> _EvVars:
+    """EV units: eqs. ev model charge/discharge (convex hull), ev pfr_limit_2, ev storage soc.
+
+    Variables exist only for (t, j) pairs with power. Per pair: P^c >= 0, P^d <= 0 with the hull
+    P^c - P^d <= A P bar (the binary u^ev dropped), and the energy at the end of the period.
+    form='full' is the model as printed, one R~ per pair with R~ <= A P bar + P^c + P^d and the
+    energy of every period. form='compact' is the same feasible set in (P^c, P^d, R_ev) with
+    fewer columns and rows, for the pricing SOCP's speed:
+
+    * R~ appears only summed in R_ev,t, so its per-pair rows collapse into one row per period,
+      R_ev,t <= s sum_j (A P bar + P^c + P^d) = s sum_j A P bar + P^eva_t; every split of R_ev,t
+      within the headroom is feasible (reserve_per_unit_kw picks the proportional one);
+    * energy is kept only after powered periods: over idle periods it only falls by the
+      travel energy, so consecutive powered periods are linked directly;
+    * energy bounds implied by the tightened bounds of _agent_energy_bounds are dropped: an
+      upper bound that the previous upper bound plus the most charging cannot exceed, and a
+      lower bound that the next lower bound minus the most charging already enforces.
+    """
+    if form not in ("compact", "full"):
+        raise ValueError("form must be 'compact' or 'full'")
+    T, J = ev.pmax_kw.shape
+    dth, s = PERIOD_H, ev.kw_to_mw
+    ev_t, ev_j = np.nonzero(ev.pmax_kw > 0)
+    if form == "compact":  # per unit in time order: the energy chain is consecutive
+        order = np.lexsort((ev_t, ev_j))
+        ev_t, ev_j = ev_t[order], ev_j[order]
+    K = ev_t.size
+    pk = ev.pmax_kw[ev_t, ev_j]
+    kk, tk = np.arange(K), np.arange(T)
+    # pc <= pk and pd >= -pk are implied by the hull row pc - pd <= pk
+    pc = m.var(K, 0.0, np.inf)
+    pd = m.var(K, -np.inf, 0.0)
+    # fleet totals at TSO scale (MW): P^eva_t and R_ev,t. Linking the units to the system rows
+    # through these two variables per period keeps the KKT factorisation sparse.
+    pev = m.var(T, -np.inf, np.inf)
+    rev = m.var(T, 0.0, np.inf)
+    m.rows(
+        "eq",
+        T,
+        np.concatenate([tk, ev_t, ev_t]),
+        np.concatenate([pev, pc, pd]),
+        np.concatenate([np.ones(T), np.full(2 * K, -s)]),
+        0.0,
+    )
+    m.rows("le", K, np.r_[kk, kk], np.r_[pc, pd], np.r_[np.ones(K), -np.ones(K)], pk)
+    eta = ev.eta[ev_j]
+    if form == "full":
+        rr = m.var(K, 0.0, np.inf)  # rr <= 2 pk is implied by the pfr row
+        m.rows("eq", T, np.r_[tk, ev_t], np.r_[rev, rr], np.r_[np.ones(T), np.full(K, -s)], 0.0)
+        m.rows(
+            "le", K, np.r_[kk, kk, kk], np.r_[rr, pc, pd], np.r_[np.ones(K), -np.ones(2 * K)], pk
+        )
+        # Energy bounds after a period without power are implied by the bounds before it and
+        # the travel (the tightened bounds shift by exactly the travel energy there).
+        idle = ev.pmax_kw <= 0
+        e = m.var(
+            (T, J),
+            np.where(idle, -np.inf, ev.e_lo_kwh[1:]),
+            np.where(idle, np.inf, ev.e_hi_kwh[1:]),
+        )
+        # eq. ev storage soc: E_{t+1} = E_t + (eta pc + pd/eta) dt - travel_t
+        rows_e = np.arange(T * J).reshape(T, J)
+        er, ec, ev_ = [rows_e.ravel()], [e.ravel()], [np.ones(T * J)]
+        if T > 1:
+            er.append(rows_e[1:].ravel())
+            ec.append(e[:-1].ravel())
+            ev_.append(-np.ones((T - 1) * J))
+        er += [rows_e[ev_t, ev_j], rows_e[ev_t, ev_j]]
+        ec += [pc, pd]
+        ev_ += [-eta * dth, -dth / eta]
+        rhs_e = -ev.travel_kwh.copy()
+        rhs_e[0] += ev.e_init_kwh
+        m.rows(
+            "eq", T * J, np.concatenate(er), np.concatenate(ec), np.concatenate(ev_), rhs_e.ravel()
+        )
+        return _EvVars(form, ev_t, ev_j, pk, pc, pd, rr, e, pev, rev, s)
+
+    # eq. ev pfr_limit_2 summed over the units, with s sum_j (pc + pd) = P^eva_t:
+    # R_ev,t - P^eva_t <= s sum_j A P bar (one short row per period keeps the KKT factor sparse)
+    m.rows(
+        "le",
+        T,
+        np.r_[tk, tk],
+        np.r_[rev, pev],
+        np.r_[np.ones(T), -np.ones(T)],
+        s * np.bincount(ev_t, weights=pk, minlength=T),
+    )
+    # energy chain over powered pairs: E_k - E_prev(k) - (eta pc + pd/eta) dt = -travel since
+    # the end of prev(k) (the unit's first pair starts from E_init)
+    first = np.r_[True, ev_j[1:] != ev_j[:-1]] if K else np.zeros(0, bool)
+    cum = np.vstack([np.zeros((1, J)), np.cumsum(ev.travel_kwh, axis=0)])  # (T+1, J)
+    prev_t = np.r_[-1, ev_t[:-1]] if K else np.zeros(0, int)
+    prev_t = np.where(first, -1, prev_t)
+    travel = cum[ev_t + 1, ev_j] - cum[prev_t + 1, ev_j]
+    lo, hi = ev.e_lo_kwh[ev_t + 1, ev_j], ev.e_hi_kwh[ev_t + 1, ev_j]
+    gain = eta * pk * dth - travel  # the most the energy can rise from prev(k) to k
+    hi_prev = np.where(first, ev.e_init_kwh[ev_j], np.r_[np.nan, hi[:-1]] if K else hi)
+    tol = 1e-9 * np.maximum(1.0, np.abs(hi))
+    keep_hi = ~(hi_prev + gain <= hi + tol)  # by forward induction from E_init
+    last = np.r_[first[1:], True] if K else first
+    lo_next = np.r_[lo[1:], np.nan] if K else lo
+    gain_next = np.r_[gain[1:], np.nan] if K else gain
+    keep_lo = last | ~(lo <= lo_next - gain_next + tol)  # by backward induction from the last
+    e = m.var(K, np.where(keep_lo, lo, -np.inf), np.where(keep_hi, hi, np.inf))
+    prev_k = np.flatnonzero(~first)
+    m.rows(
+        "eq",
+        K,
+        np.r_[kk, prev_k, kk, kk],
+        np.r_[e, e[prev_k - 1], pc, pd],
+        np.r_[np.ones(K), -np.ones(prev_k.size), -eta * dth, -dth / eta],
+        np.where(first, ev.e_init_kwh[ev_j], 0.0) - travel,
+    )
+    return _EvVars(form, ev_t, ev_j, pk, pc, pd, np.zeros(0, int), e, pev, rev, s)
 
 
 def _build(
@@ -289,17 +438,18 @@ def _build(
     extra_ev_reserve_mw: np.ndarray | None = None,
     nadir: str = "soc",
     commitment_block: int = 1,
+    ev_form: str = "compact",
 ) -> tuple[_Model, _Index]:
     """Formulate eqs. tso obj .. ev pfr_limit_2 for T periods (see module docstring).
 
     nadir='soc': the exact rotated cone; nadir='cuts': its inner polyhedral approximation
     (_nadir_cut_grid) for the MIP. commitment_block: periods per commitment decision (4 = units
-    start and stop on the hour of the day; dispatch and reserve stay per 15 min).
+    start and stop on the hour of the day; dispatch and reserve stay per 15 min). ev_form: see
+    _add_ev_block ('full' is the reference the tests compare 'compact' with).
     """
     T, dth = inp.T, PERIOD_H
     units, fr = case.units, case.frequency
     G, NB, NR = len(units), len(case.bus_numbers), len(case.renewables)
-    J = ev.pmax_kw.shape[1]
     m = _Model()
     cnt = np.array([g.count for g in units], float)
     pmax = np.array([g.p_max_mw for g in units])
@@ -320,42 +470,9 @@ def _build(
     th_ub = np.full((T, NB), np.inf)
     th_lb[:, slack] = th_ub[:, slack] = 0.0
     theta = m.var((T, NB), th_lb, th_ub)
-    ev_t, ev_j = np.nonzero(ev.pmax_kw > 0)
-    K = ev_t.size
-    pk = ev.pmax_kw[ev_t, ev_j]
-    # pc <= pk and pd >= -pk are implied by the hull row pc - pd <= pk below
-    pc = m.var(K, 0.0, np.inf)
-    pd = m.var(K, -np.inf, 0.0)
-    rr = m.var(K, 0.0, np.inf)  # rr <= 2 pk is implied by the pfr row below
-    # fleet totals at TSO scale (MW): P^eva_t and R_ev,t. Linking the agents to the system rows
-    # through these two variables per period keeps the KKT factorisation sparse.
-    pev = m.var(T, -np.inf, np.inf)
-    rev = m.var(T, 0.0, np.inf)
-    s = ev.kw_to_mw
     tk = np.arange(T)
-    m.rows(
-        "eq",
-        T,
-        np.concatenate([tk, ev_t, ev_t]),
-        np.concatenate([pev, pc, pd]),
-        np.concatenate([np.ones(T), np.full(2 * K, -s)]),
-        0.0,
-    )
-    m.rows(
-        "eq",
-        T,
-        np.concatenate([tk, ev_t]),
-        np.concatenate([rev, rr]),
-        np.concatenate([np.ones(T), np.full(K, -s)]),
-        0.0,
-    )
-    # Energy bounds after a period without power (pmax = 0) are implied by the bounds before it
-    # and the travel (the tightened bounds of _agent_energy_bounds shift by exactly the travel
-    # energy there), so they are dropped to keep the KKT system small.
-    idle = ev.pmax_kw <= 0
-    e = m.var(
-        (T, J), np.where(idle, -np.inf, ev.e_lo_kwh[1:]), np.where(idle, np.inf, ev.e_hi_kwh[1:])
-    )
+    evx = _add_ev_block(m, ev, ev_form)
+    pev, rev = evx.pev, evx.rev
 
     # objective (eq. tso obj + no-load and start-up costs), GBP
     mc = np.array([g.marginal_cost_gbp_per_mwh for g in units])
@@ -489,43 +606,6 @@ def _build(
     for sign in (1.0, -1.0):
         m.rows("le", T, tk, pev, sign, case.ev_p_max_mw)
 
-    # eqs. ev model charge/discharge, convex hull: pc - pd <= A P bar;
-    # eq. ev pfr_limit_2 with connection status: rr - pc - pd <= A P bar
-    kk = np.arange(K)
-    m.rows(
-        "le",
-        K,
-        np.concatenate([kk, kk]),
-        np.concatenate([pc, pd]),
-        np.concatenate([np.ones(K), -np.ones(K)]),
-        pk,
-    )
-    m.rows(
-        "le",
-        K,
-        np.concatenate([kk, kk, kk]),
-        np.concatenate([rr, pc, pd]),
-        np.concatenate([np.ones(K), -np.ones(K), -np.ones(K)]),
-        pk,
-    )
-
-    # eq. ev storage soc: E_{t+1} = E_t + (eta pc + pd/eta) dt - travel_t
-    eta = ev.eta
-    rows_e = np.arange(T * J).reshape(T, J)
-    er = [rows_e.ravel()]
-    ec = [e.ravel()]
-    ev_ = [np.ones(T * J)]
-    if T > 1:
-        er.append(rows_e[1:].ravel())
-        ec.append(e[:-1].ravel())
-        ev_.append(-np.ones((T - 1) * J))
-    er += [rows_e[ev_t, ev_j], rows_e[ev_t, ev_j]]
-    ec += [pc, pd]
-    ev_ += [-eta[ev_j] * dth, -dth / eta[ev_j]]
-    rhs_e = -ev.travel_kwh.copy()
-    rhs_e[0] += ev.e_init_kwh
-    m.rows("eq", T * J, np.concatenate(er), np.concatenate(ec), np.concatenate(ev_), rhs_e.ravel())
-
     # frequency security. H_t = sum H_g Pmax_g y_g - H^L P^L (eq. tso inertia)
     hp = np.array([g.inertia_s * g.p_max_mw for g in units])
     h_off = fr.lost_unit_inertia_s * fr.largest_loss_mw
@@ -604,7 +684,7 @@ def _build(
             x_const,
         )
     m.finalize()
-    return m, _Index(y, v, p, r, pres, theta, ev_t, ev_j, pc, pd, rr, e, pev, rev, bal, qss, soc)
+    return m, _Index(y, v, p, r, pres, theta, evx, bal, qss, soc)
 
 
 def _nadir_cut_grid(case: TsoCase, ev: _EvBlock, eps: float = 1e-4) -> tuple[np.ndarray, float]:
@@ -941,14 +1021,16 @@ class DayAheadResult:
 class PricingProblem:
     """The fixed-commitment SOCP of one day, ready to re-solve with perturbations.
 
-    ``solve(extra_demand_mw, extra_ev_reserve_mw)`` returns the Clarabel solution dict; used by
-    solve_day_ahead for the prices and by tests for finite differences of the value function.
+    ``solve(extra_demand_mw, extra_ev_reserve_mw)`` returns the Clarabel solution dict with the
+    prices read from it; used by solve_day_ahead and by tests for finite differences of the value
+    function.
     """
 
     case: TsoCase
     inputs: _DayInputs
     ev: _EvBlock
     commitment_counts: np.ndarray  # (T, n_groups)
+    ev_form: str = "compact"  # 'full': the reference formulation (see _add_ev_block)
 
     def build(
         self,
@@ -962,6 +1044,7 @@ class PricingProblem:
             self.commitment_counts,
             extra_demand_mw,
             extra_ev_reserve_mw,
+            ev_form=self.ev_form,
         )
 
     def solve(
@@ -972,6 +1055,7 @@ class PricingProblem:
         m, idx = self.build(extra_demand_mw, extra_ev_reserve_mw)
         out = _solve_socp(m)
         out["model"], out["index"] = m, idx
+        out["lmp_gbp_per_mwh"], out["fr_price_gbp_per_mw_h"] = _prices(self.case, idx, out)
         return out
 
 
@@ -1000,6 +1084,7 @@ def pricing_problem(
     commitment_counts: np.ndarray,
     first_period: int = 0,
     ev_end_at_least_initial: bool = True,
+    ev_form: str = "compact",
 ) -> PricingProblem:
     """The fixed-commitment SOCP (every EV agent exact) for a given commitment (T, n_groups)."""
     inp = _day_inputs(case, forecast, day, first_period)
@@ -1009,7 +1094,7 @@ def pricing_problem(
     counts = np.asarray(commitment_counts, float)
     if counts.shape != (inp.T, len(case.units)):
         raise ValueError(f"commitment_counts must have shape {(inp.T, len(case.units))}")
-    return PricingProblem(case, inp, ev, counts)
+    return PricingProblem(case, inp, ev, counts, ev_form)
 
 
 def solve_day_ahead(
@@ -1077,7 +1162,7 @@ def solve_day_ahead(
     pricing_wall = time.perf_counter() - t0
     idx: _Index = sol["index"]
     x = sol["x"]
-    lmp, lam = _prices(case, idx, sol)
+    lmp, lam = sol["lmp_gbp_per_mwh"], sol["fr_price_gbp_per_mw_h"]
     fr = case.frequency
     T, _G = inp.T, len(case.units)
     hp = np.array([g.inertia_s * g.p_max_mw for g in case.units])
@@ -1093,12 +1178,12 @@ def solve_day_ahead(
         gen.append(on * (pg[:, gi : gi + 1] * share))
         res.append(on * (rg[:, gi : gi + 1] * share))
     n_agents = forecast.n_agents
-    rr = np.zeros((T, n_agents))
+    evx = idx.ev
+    rr = evx.reserve_per_unit_kw(x, (T, n_agents))
     pc = np.zeros((T, n_agents))
     pdis = np.zeros((T, n_agents))
-    rr[idx.ev_t, idx.ev_j] = np.maximum(x[idx.rr], 0.0)
-    pc[idx.ev_t, idx.ev_j] = x[idx.pc]
-    pdis[idx.ev_t, idx.ev_j] = x[idx.pd]
+    pc[evx.ev_t, evx.ev_j] = x[evx.pc]
+    pdis[evx.ev_t, evx.ev_j] = x[evx.pd]
     s = forecast.cohort_size / 1000.0
     zs = sol["z_soc"][idx.soc_rows]
     scale = max(1.0, float(np.abs(zs).max()))
