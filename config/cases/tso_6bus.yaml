@@ -20,13 +20,20 @@ network:
   slack_bus: 1
 
 demand:
-  # Annual peak of the transmission demand. A system of ~10 GW peak (3-9 GW on December days)
-  # makes a 500 MW largest infeed loss a realistic design contingency (about 5-15 % of demand)
-  # and keeps the RoCoF floor (25 GW*s) reachable with part-loaded units at night.
+  # Annual peak of the transmission demand. A system of ~10 GW peak (3.5-10 GW over 2016,
+  # 3.7-9.9 GW on December days) makes a 500 MW largest infeed loss a realistic design
+  # contingency (about 5-14 % of demand).
   peak_mw: 10000.0
-  # Shape: SimBench 2016 15-min profile of an aggregated HV load ("hv_mixed1"), normalised by
-  # its annual maximum (the paper used Ausgrid data, which is not in a maintained package).
-  simbench_profile: hv_mixed1
+  # Shape: SimBench 2016 15-min profile "HS17", one of the profiles of the loads of SimBench's
+  # EHV grid (EHV1, loads of 440-560 MW), normalised by its annual maximum (the paper used
+  # Ausgrid data, which is not in a maintained package). Its trough is 35 % of the peak and its
+  # mean 64 %, with a morning ramp, an evening peak, lower weekends and a winter high, as in a
+  # national demand (GB: about 35-40 % and 60 %). The profile used before, "hv_mixed1" (a whole HV
+  # grid at its EHV connection, net of embedded generation), falls to 8 % of its peak: on 147 of
+  # the 366 days the minimum stable generation of every commitment meeting the RoCoF and nadir
+  # limits exceeded the night demand, and the day had no secure schedule. With HS17 every day
+  # of 2016 passes that check (tso_node.fcuc._precheck_min_generation).
+  simbench_profile: HS17
   # Split of the demand between buses: case6ww's Pd (70/70/70 MW at buses 4, 5, 6).
   bus_shares: from_case
 

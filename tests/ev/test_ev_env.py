@@ -291,14 +291,19 @@ def test_infeasible_days_are_skipped_and_remembered(scenario: dict, tmp_path: Pa
     forcing it raises with the reason."""
     from ev_agents.schedules import DayInfeasibleError
 
-    bad = dt.date(2016, 9, 14)  # its 8-tick FC-UC is infeasible with the default case
-    provider = DayAheadProvider(cache_dir=tmp_path)
+    # A RoCoF limit only met with every unit on: their minimum stable generation (4.48 GW) fits
+    # the night demand of 2016-11-27 (5.3-5.7 GW from 00:00 to 02:00) but not of 2016-07-31
+    # (3.5-3.9 GW), so the first 8 ticks of one day are secure and of the other infeasible.
+    bad, good = dt.date(2016, 7, 31), dt.date(2016, 11, 27)
+    provider = DayAheadProvider(
+        cache_dir=tmp_path, case_overrides={"frequency.rocof_limit_hz_per_s": 0.246}
+    )
     with pytest.raises(EnvConfigError, match="every day"):
         make_env(scenario, provider, days=(bad,)).core.reset_arrays()
     assert len(list(tmp_path.glob(f"{bad.isoformat()}-*.infeasible"))) == 1
-    env = make_env(scenario, provider, days=(bad, DAYS[0]))
+    env = make_env(scenario, provider, days=(bad, good))
     days = {env.core.reset_arrays()[1]["day"] for _ in range(4)}
-    assert days == {DAYS[0].isoformat()}
+    assert days == {good.isoformat()}
     assert provider.n_solves == 1  # the bad day's verdict came from disk, not a new solve
     with pytest.raises(DayInfeasibleError, match=f"FC-UC of {bad} is infeasible"):
         env.core.reset_arrays(day=bad)

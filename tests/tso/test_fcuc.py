@@ -196,6 +196,27 @@ def test_rocof_infeasible_names_family_and_first_period(case, short_forecast):
     assert "RoCoF" in str(err.value) and f"period {SHORT_FIRST}" in str(err.value)
 
 
+def test_minimum_generation_under_rocof_names_family_and_first_period():
+    """A RoCoF limit that needs every unit on: their minimum stable generation must fit."""
+    bad = load_tso_case(CASE_YAML, {"frequency.rocof_limit_hz_per_s": 0.246})
+    h = [g.count * g.inertia_s * g.p_max_mw for g in bad.units]
+    fr = bad.frequency
+    smallest = min(g.inertia_s * g.p_max_mw for g in bad.units)
+    h_all = sum(h) - fr.lost_unit_inertia_s * fr.largest_loss_mw
+    assert h_all - smallest < fr.min_inertia_mws <= h_all  # only 'all units on' is fast enough
+    fc = synthetic_forecast(n_agents=6, cohort_size=50.0)
+    floor = sum(g.count * g.p_min_mw for g in bad.units)
+    sink = bad.demand_mw(DAY).sum(1) + np.minimum(
+        fc.kw_to_tso_mw(fc.connected * fc.p_max_kw), bad.ev_p_max_mw
+    )
+    assert (sink < floor).any()
+    with pytest.raises(SecurityInfeasibleError) as err:
+        solve_day_ahead(bad, fc, DAY)
+    assert "minimum stable generation" in err.value.family
+    assert err.value.period == int(np.flatnonzero(sink < floor)[0])
+    assert f"{floor:.0f} MW" in str(err.value)
+
+
 def test_energy_balance_infeasible_first_period():
     bad = load_tso_case(CASE_YAML, {"demand.peak_mw": 18000.0})
     fc = synthetic_forecast(n_agents=6, cohort_size=50.0)

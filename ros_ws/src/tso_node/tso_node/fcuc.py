@@ -34,6 +34,7 @@ Modelling decisions (each documented where it is implemented):
 from __future__ import annotations
 
 import datetime as dt
+import itertools
 import math
 import time
 import warnings
@@ -781,6 +782,67 @@ def _precheck(case: TsoCase, inp: _DayInputs, fc: EvFleetForecast) -> None:
             f"({r_gen_max[t]:.0f} MW generator, {r_ev_max[t]:.0f} MW EV) the nadir would fall "
             f"below f0 - {fr.max_deviation_hz} Hz; relax max_deviation_hz or add inertia/FR",
         )
+
+    _precheck_min_generation(case, inp, ev_pmax_mw, r_ev_max)
+
+
+MAX_ENUMERATED_COMMITMENTS = 250_000
+
+
+def _precheck_min_generation(
+    case: TsoCase, inp: _DayInputs, ev_pmax_mw: np.ndarray, r_ev_max: np.ndarray
+) -> None:
+    """Per period: some commitment must be frequency-secure and fit under the demand.
+
+    A secure commitment needs enough inertia (eq. tso rocof), FR capability (eq. tso qss) and
+    both for the nadir (eq. tso nadir, at the best EV reserve), yet its units cannot run below
+    their minimum stable generation (eq. gen energy range), which must then fit within the
+    demand plus the most the EVs can charge (renewables can be curtailed to zero). Every
+    commitment of the clustered units is enumerated (skipped above MAX_ENUMERATED_COMMITMENTS;
+    the MIP still proves infeasibility there, without naming a period).
+    """
+    units, fr = case.units, case.frequency
+    n = math.prod(g.count + 1 for g in units)
+    if n > MAX_ENUMERATED_COMMITMENTS:
+        return
+    y = np.array(list(itertools.product(*[range(g.count + 1) for g in units])), float)
+    h = y @ np.array([g.inertia_s * g.p_max_mw for g in units]) - (
+        fr.lost_unit_inertia_s * fr.largest_loss_mw
+    )
+    r_gen = y @ np.array([g.fr_max_mw for g in units])
+    p_min = y @ np.array([g.p_min_mw for g in units])
+    c = fr.t_ev_s / (4.0 * fr.max_deviation_hz)
+    rocof_ok = h >= fr.min_inertia_mws - 1e-6
+    sink = inp.demand_mw.sum(axis=1) + np.minimum(ev_pmax_mw, case.ev_p_max_mw)
+    for t in range(inp.T):
+        r_ev = np.clip(
+            fr.largest_loss_mw - 2.0 * fr.max_deviation_hz * c * r_gen / fr.t_gen_s,
+            0.0,
+            min(r_ev_max[t], fr.largest_loss_mw),
+        )
+        nadir = (h / fr.f0_hz - c * r_ev) * r_gen / fr.t_gen_s - (
+            fr.largest_loss_mw - r_ev
+        ) ** 2 / (4.0 * fr.max_deviation_hz)
+        secure = rocof_ok & (r_gen + r_ev_max[t] >= fr.largest_loss_mw - 1e-6) & (nadir >= -1e-6)
+        period = t + inp.first_period
+        if not secure.any():
+            raise SecurityInfeasibleError(
+                "frequency security (eqs. tso rocof, tso qss, tso nadir together)",
+                period,
+                "no commitment of the units meets the RoCoF, reserve and nadir limits at once; "
+                "relax the frequency limits or add inertia/FR",
+            )
+        floor = float(p_min[secure].min())
+        if floor > sink[t] + 1e-6:
+            raise SecurityInfeasibleError(
+                "minimum stable generation under frequency security (eqs. gen energy range, "
+                "tso rocof, tso nadir)",
+                period,
+                f"every frequency-secure commitment runs at least {floor:.0f} MW of minimum "
+                f"stable generation, but demand plus the most EV charging is {sink[t]:.0f} MW "
+                "(renewables curtailed to zero); lower the units' p_min_mw, raise "
+                "demand.peak_mw or relax the frequency limits",
+            )
 
 
 # --------------------------------------------------------------------------- solvers
