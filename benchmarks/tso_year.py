@@ -1,0 +1,106 @@
+"""Which days of 2016 have a frequency-secure TSO schedule for a scenario's case and fleet.
+
+Solves the FC-UC of every day (SCIP with a loose gap: only feasibility is asked) as the TSO node
+would, with the day's draw of the scenario's fleet, and counts the days that are infeasible, each
+with the constraint family and first period the solver or the analytic pre-checks name. With
+--precheck-only it runs the analytic pre-checks alone (about 20 s for the year): they are
+necessary conditions, so a day they reject is infeasible, but a day they pass may still be.
+Prints a table and, as its last line, one JSON object of the figures.
+Run: .venv/bin/python benchmarks/tso_year.py [--scenario config/scenarios/default.yaml]
+     [--first 2016-01-01] [--days 366] [--gap 0.2] [--time-limit 60] [--precheck-only]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+for p in ("tso_node", "tsodso_core", "ev_agents", "dso_node"):
+    sys.path.insert(0, str(REPO / "ros_ws/src" / p))
+
+from tqdm import tqdm  # noqa: E402
+
+from tso_node.day_ahead import DayAheadPlanner  # noqa: E402
+from tso_node.fcuc import (  # noqa: E402
+    CommitmentTimeoutError,
+    SecurityInfeasibleError,
+    _day_inputs,
+    _precheck,
+    solve_day_ahead,
+)
+from tsodso_core.scenario import load_scenario  # noqa: E402
+
+
+def verdict(planner: DayAheadPlanner, day: dt.date, args: argparse.Namespace) -> dict:
+    """One day's outcome: feasible / infeasible (family, period) / timeout, and the time."""
+    fc = planner.forecast(day)
+    t0 = time.perf_counter()
+    out: dict = {"day": day.isoformat()}
+    try:
+        if args.precheck_only:
+            _precheck(planner.case, _day_inputs(planner.case, fc, day, 0), fc)
+        else:
+            solve_day_ahead(
+                planner.case,
+                fc,
+                day,
+                time_limit_s=args.time_limit,
+                mip_gap=args.gap,
+                ev_end_at_least_initial=False,  # as the node solves it (tso_node.day_ahead)
+            )
+        out["verdict"] = "feasible"
+    except SecurityInfeasibleError as exc:
+        out.update(verdict="infeasible", family=exc.family, period=exc.period)
+    except CommitmentTimeoutError:
+        out["verdict"] = "timeout"
+    out["solve_s"] = round(time.perf_counter() - t0, 2)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default=str(REPO / "config/scenarios/default.yaml"))
+    ap.add_argument("--first", default="2016-01-01", help="first day (ISO date)")
+    ap.add_argument("--days", type=int, default=366, help="number of days from --first")
+    ap.add_argument("--gap", type=float, default=0.2, help="SCIP gap: feasibility only")
+    ap.add_argument("--time-limit", type=float, default=60.0)
+    ap.add_argument("--precheck-only", action="store_true")
+    args = ap.parse_args()
+    planner = DayAheadPlanner.from_scenario(load_scenario(args.scenario))
+    first = dt.date.fromisoformat(args.first)
+    days = [first + dt.timedelta(i) for i in range(args.days)]
+    if days[-1].year != first.year:
+        ap.error("the profiles cover one year (2016): lower --days or move --first")
+    rows = [verdict(planner, d, args) for d in tqdm(days, unit="day", desc="FC-UC")]
+    bad = [r for r in rows if r["verdict"] != "feasible"]
+    print(f"{'day':12s} {'verdict':11s} {'period':>6s}  family")
+    for r in bad:
+        period, family = r.get("period", ""), r.get("family", "")
+        print(f"{r['day']:12s} {r['verdict']:11s} {period!s:>6s}  {family}")
+    times = [r["solve_s"] for r in rows]
+    figures = {
+        "scenario": args.scenario,
+        "mode": "precheck_only" if args.precheck_only else f"fcuc_gap_{args.gap:g}",
+        "n_days": len(rows),
+        "n_feasible": len(rows) - len(bad),
+        "n_infeasible": sum(r["verdict"] == "infeasible" for r in rows),
+        "n_timeout": sum(r["verdict"] == "timeout" for r in rows),
+        "n_infeasible_december": sum(
+            r["verdict"] == "infeasible" and r["day"][5:7] == "12" for r in rows
+        ),
+        "solve_median_s": round(statistics.median(times), 2),
+        "solve_max_s": round(max(times), 2),
+        "not_feasible_days": [r["day"] for r in bad],
+    }
+    print(f"{figures['n_feasible']} of {figures['n_days']} days feasible")
+    print(json.dumps(figures))
+
+
+if __name__ == "__main__":
+    main()
