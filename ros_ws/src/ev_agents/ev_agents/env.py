@@ -71,7 +71,7 @@ DEFAULT_N_EV = 120  # the paper's case study (Sec. V.A): 120 EVs on the 33-bus f
 DEFAULT_KAPPA_GBP_PER_KW_H = 0.05  # κ of eq. reward dso; the scenario schema's default
 # Used when neither the arguments nor the scenario give a fleet config: the TSO case
 # (config/cases/tso_6bus.yaml) is sized for 120 agents of 50 vehicles each; with single-vehicle
-# agents its frequency-security constraints are infeasible on low-inertia days (e.g. 2016-12-07).
+# agents the days stay secure but the EVs' reserve is too small to matter to the TSO.
 DEFAULT_FLEET_CFG: dict[str, Any] = {"cohort_size": 50.0}
 Split = Literal["train", "test"]
 
