@@ -31,7 +31,7 @@ dso:
 tso:
   enabled: true
   case: ../cases/tso_6bus.yaml
-  time_limit_s: 180.0      # 500 agents: SCIP needs longer than the 33-bus setting's 30 s
+  time_limit_s: 180.0      # 500 agents: 20 s on this day; room for harder days
   mip_gap: 0.01
 ev:
   n_ev: 500
