@@ -8,6 +8,7 @@ necessary conditions, so a day they reject is infeasible, but a day they pass ma
 Prints a table and, as its last line, one JSON object of the figures.
 Run: .venv/bin/python benchmarks/tso_year.py [--scenario config/scenarios/default.yaml]
      [--first 2016-01-01] [--days 366] [--gap 0.2] [--time-limit 60] [--precheck-only]
+     [--case-set demand.simbench_profile=hv_mixed1 ...]   (override keys of the case YAML)
 """
 
 from __future__ import annotations
@@ -24,8 +25,10 @@ REPO = Path(__file__).resolve().parents[1]
 for p in ("tso_node", "tsodso_core", "ev_agents", "dso_node"):
     sys.path.insert(0, str(REPO / "ros_ws/src" / p))
 
+import yaml  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from tso_node.case import load_tso_case  # noqa: E402
 from tso_node.day_ahead import DayAheadPlanner  # noqa: E402
 from tso_node.fcuc import (  # noqa: E402
     CommitmentTimeoutError,
@@ -71,8 +74,23 @@ def main() -> None:
     ap.add_argument("--gap", type=float, default=0.2, help="SCIP gap: feasibility only")
     ap.add_argument("--time-limit", type=float, default=60.0)
     ap.add_argument("--precheck-only", action="store_true")
+    ap.add_argument(
+        "--case-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a key of the scenario's case YAML (dotted; VALUE read as YAML)",
+    )
     args = ap.parse_args()
     planner = DayAheadPlanner.from_scenario(load_scenario(args.scenario))
+    overrides = {}
+    for item in args.case_set:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            ap.error(f"--case-set {item!r}: write KEY=VALUE, e.g. demand.peak_mw=12000")
+        overrides[key] = yaml.safe_load(value)
+    if overrides:
+        planner.case = load_tso_case(planner.scenario["tso"]["case"], overrides)
     first = dt.date.fromisoformat(args.first)
     days = [first + dt.timedelta(i) for i in range(args.days)]
     if days[-1].year != first.year:
@@ -86,6 +104,7 @@ def main() -> None:
     times = [r["solve_s"] for r in rows]
     figures = {
         "scenario": args.scenario,
+        "case_overrides": overrides,
         "mode": "precheck_only" if args.precheck_only else f"fcuc_gap_{args.gap:g}",
         "n_days": len(rows),
         "n_feasible": len(rows) - len(bad),
