@@ -112,7 +112,7 @@ def test_schedule_consistency(day_result, day_forecast, case):
 
 def test_zero_cost_renewable_sets_the_price_where_it_is_curtailed(day_result, case):
     """Complementary slackness: a partly curtailed wind or PV farm is the marginal source of its
-    bus, so the LMP there is its (zero) cost; the day's 0 <-> ~50 GBP/MWh steps come from this."""
+    bus, so the LMP there is its (zero) cost; the zero LMPs of the small hours come from this."""
     res = day_result
     curtailed = (res.renewable_mw > 1e-3) & (res.renewable_mw < res.renewable_available_mw - 1e-3)
     assert curtailed.any()
@@ -240,7 +240,7 @@ def test_qss_infeasible():
 
 
 def test_time_limit_returns_incumbent(case):
-    # a whole day with 15-min commitment and a zero gap: SCIP proves no optimum within 24 s
+    # a whole day with 15-min commitment and a zero gap: SCIP is still 0.2 % off after 24 s
     fc = synthetic_forecast(n_agents=30, cohort_size=200.0)
     res = None
     for limit in (6.0, 12.0, 24.0):
