@@ -12,7 +12,7 @@ if [ ! -f "$_tsodso_root/ros_ws/install/local_setup.bash" ]; then
 fi
 if [ "$(cat "$_tsodso_root/.venv/.tsodso-mode" 2>/dev/null)" = system ]; then
   # shellcheck disable=SC1091
-  source /opt/ros/jazzy/setup.bash
+  source "$(cat "$_tsodso_root/.venv/.tsodso-system-ros" 2>/dev/null || echo /opt/ros/jazzy)/setup.bash"
 else
   case ":${AMENT_PREFIX_PATH:-}:" in
     *":$_tsodso_root/.venv:"*) ;;
