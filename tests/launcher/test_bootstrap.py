@@ -25,12 +25,11 @@ def test_wrong_python_version_is_named(tmp_path: Path) -> None:
     assert "fix: install Python 3.11" in proc.stderr
 
 
-def test_missing_system_ros_is_named() -> None:
-    if Path("/opt/ros/jazzy/setup.bash").exists():
-        return  # this machine has one: nothing to refuse
-    proc = _run({"TSODSO_ROS": "system"})
+def test_missing_system_ros_is_named(tmp_path: Path) -> None:
+    missing = tmp_path / "no-ros"  # a prefix without ROS, whatever this machine has installed
+    proc = _run({"TSODSO_ROS": "system", "TSODSO_SYSTEM_ROS": str(missing)})
     assert proc.returncode == 1
-    assert "/opt/ros/jazzy/setup.bash does not exist" in proc.stderr
+    assert f"{missing}/setup.bash does not exist" in proc.stderr
 
 
 def test_unknown_mode_and_option() -> None:
