@@ -33,8 +33,7 @@ from tso_node.day_ahead import DayAheadPlanner  # noqa: E402
 from tso_node.fcuc import (  # noqa: E402
     CommitmentTimeoutError,
     SecurityInfeasibleError,
-    _day_inputs,
-    _precheck,
+    precheck_day,
     solve_day_ahead,
 )
 from tsodso_core.scenario import load_scenario  # noqa: E402
@@ -47,7 +46,7 @@ def verdict(planner: DayAheadPlanner, day: dt.date, args: argparse.Namespace) ->
     out: dict = {"day": day.isoformat()}
     try:
         if args.precheck_only:
-            _precheck(planner.case, _day_inputs(planner.case, fc, day, 0), fc)
+            precheck_day(planner.case, fc, day)
         else:
             solve_day_ahead(
                 planner.case,

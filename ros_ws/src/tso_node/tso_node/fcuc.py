@@ -46,7 +46,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from tso_node.case import PERIOD_H, PERIODS_PER_DAY, TsoCase
+from tso_node.case import PERIOD_H, PERIODS_PER_DAY, FrequencySecurity, TsoCase
 from tsodso_core.ev_forecast import EvFleetForecast
 
 # --------------------------------------------------------------------------- errors
@@ -403,20 +403,19 @@ def _add_ev_block(m: _Model, ev: _EvBlock, form: str = "compact") -> _EvVars:
     )
     # energy chain over powered pairs: E_k - E_prev(k) - (eta pc + pd/eta) dt = -travel since
     # the end of prev(k) (the unit's first pair starts from E_init)
-    first = np.r_[True, ev_j[1:] != ev_j[:-1]] if K else np.zeros(0, bool)
+    first = np.ones(K, bool)  # the unit's first powered pair
+    first[1:] = ev_j[1:] != ev_j[:-1]
     cum = np.vstack([np.zeros((1, J)), np.cumsum(ev.travel_kwh, axis=0)])  # (T+1, J)
-    prev_t = np.r_[-1, ev_t[:-1]] if K else np.zeros(0, int)
-    prev_t = np.where(first, -1, prev_t)
+    prev_t = np.where(first, -1, np.roll(ev_t, 1))
     travel = cum[ev_t + 1, ev_j] - cum[prev_t + 1, ev_j]
     lo, hi = ev.e_lo_kwh[ev_t + 1, ev_j], ev.e_hi_kwh[ev_t + 1, ev_j]
     gain = eta * pk * dth - travel  # the most the energy can rise from prev(k) to k
-    hi_prev = np.where(first, ev.e_init_kwh[ev_j], np.r_[np.nan, hi[:-1]] if K else hi)
+    hi_prev = np.where(first, ev.e_init_kwh[ev_j], np.roll(hi, 1))
     tol = 1e-9 * np.maximum(1.0, np.abs(hi))
     keep_hi = ~(hi_prev + gain <= hi + tol)  # by forward induction from E_init
-    last = np.r_[first[1:], True] if K else first
-    lo_next = np.r_[lo[1:], np.nan] if K else lo
-    gain_next = np.r_[gain[1:], np.nan] if K else gain
-    keep_lo = last | ~(lo <= lo_next - gain_next + tol)  # by backward induction from the last
+    last = np.roll(first, -1)  # the unit's last powered pair (next one starts another unit)
+    # np.roll wraps at the ends; those values only meet 'first' / 'last' pairs, which ignore them
+    keep_lo = last | ~(lo <= np.roll(lo, -1) - np.roll(gain, -1) + tol)  # backward induction
     e = m.var(K, np.where(keep_lo, lo, -np.inf), np.where(keep_hi, hi, np.inf))
     prev_k = np.flatnonzero(~first)
     m.rows(
@@ -763,16 +762,7 @@ def _precheck(case: TsoCase, inp: _DayInputs, fc: EvFleetForecast) -> None:
             f"at most {r_gen_max[t]:.0f} MW generator + {r_ev_max[t]:.0f} MW EV reserve < P^L = "
             f"{fr.largest_loss_mw:.0f} MW; add FR capability or lower largest_loss_mw",
         )
-    c = fr.t_ev_s / (4.0 * fr.max_deviation_hz)
-    ymax = r_gen_max / fr.t_gen_s
-    r_star = np.clip(
-        fr.largest_loss_mw - 2.0 * fr.max_deviation_hz * c * ymax,
-        0.0,
-        np.minimum(r_ev_max, fr.largest_loss_mw),
-    )
-    g_best = (h_all / fr.f0_hz - c * r_star) * ymax - (fr.largest_loss_mw - r_star) ** 2 / (
-        4.0 * fr.max_deviation_hz
-    )
+    g_best = _best_nadir_margin(fr, h_all, r_gen_max, r_ev_max)
     if (g_best < -1e-6).any():
         t = int(np.argmax(g_best < -1e-6))
         raise SecurityInfeasibleError(
@@ -784,6 +774,27 @@ def _precheck(case: TsoCase, inp: _DayInputs, fc: EvFleetForecast) -> None:
         )
 
     _precheck_min_generation(case, inp, ev_pmax_mw, r_ev_max)
+
+
+def _best_nadir_margin(
+    fr: FrequencySecurity, h_mws: Any, r_gen_mw: Any, r_ev_max_mw: Any
+) -> np.ndarray:
+    """x*y - z^2 of eq. tso nadir (cited form) at the EV reserve that maximises it.
+
+    The margin is concave in R_ev; its maximiser P^L - 2 Df c R_gen/T_gen (c = T_ev/(4 Df)) is
+    clipped to [0, min(R_ev max, P^L)]. >= 0 iff some EV reserve up to R_ev max meets the nadir
+    with inertia H and generator reserve R_gen (arrays broadcast).
+    """
+    c = fr.t_ev_s / (4.0 * fr.max_deviation_hz)
+    y = np.asarray(r_gen_mw, float) / fr.t_gen_s
+    r_ev = np.clip(
+        fr.largest_loss_mw - 2.0 * fr.max_deviation_hz * c * y,
+        0.0,
+        np.minimum(r_ev_max_mw, fr.largest_loss_mw),
+    )
+    return (np.asarray(h_mws, float) / fr.f0_hz - c * r_ev) * y - (
+        fr.largest_loss_mw - r_ev
+    ) ** 2 / (4.0 * fr.max_deviation_hz)
 
 
 MAX_ENUMERATED_COMMITMENTS = 250_000
@@ -811,18 +822,10 @@ def _precheck_min_generation(
     )
     r_gen = y @ np.array([g.fr_max_mw for g in units])
     p_min = y @ np.array([g.p_min_mw for g in units])
-    c = fr.t_ev_s / (4.0 * fr.max_deviation_hz)
     rocof_ok = h >= fr.min_inertia_mws - 1e-6
     sink = inp.demand_mw.sum(axis=1) + np.minimum(ev_pmax_mw, case.ev_p_max_mw)
     for t in range(inp.T):
-        r_ev = np.clip(
-            fr.largest_loss_mw - 2.0 * fr.max_deviation_hz * c * r_gen / fr.t_gen_s,
-            0.0,
-            min(r_ev_max[t], fr.largest_loss_mw),
-        )
-        nadir = (h / fr.f0_hz - c * r_ev) * r_gen / fr.t_gen_s - (
-            fr.largest_loss_mw - r_ev
-        ) ** 2 / (4.0 * fr.max_deviation_hz)
+        nadir = _best_nadir_margin(fr, h, r_gen, r_ev_max[t])
         secure = rocof_ok & (r_gen + r_ev_max[t] >= fr.largest_loss_mw - 1e-6) & (nadir >= -1e-6)
         period = t + inp.first_period
         if not secure.any():
@@ -1159,6 +1162,14 @@ def pricing_problem(
     return PricingProblem(case, inp, ev, counts, ev_form)
 
 
+def precheck_day(
+    case: TsoCase, forecast: EvFleetForecast, day: dt.date, first_period: int = 0
+) -> None:
+    """The analytic necessary conditions solve_day_ahead checks before SCIP (no solve): raise
+    SecurityInfeasibleError naming the family and first period, or return."""
+    _precheck(case, _day_inputs(case, forecast, day, first_period), forecast)
+
+
 def solve_day_ahead(
     case: TsoCase,
     forecast: EvFleetForecast,
@@ -1303,6 +1314,7 @@ __all__ = [
     "PricingProblem",
     "SecurityInfeasibleError",
     "SolverError",
+    "precheck_day",
     "pricing_problem",
     "solve_day_ahead",
 ]
