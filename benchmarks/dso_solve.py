@@ -5,7 +5,8 @@ random EV injections at the charging-station buses) it measures, side by side on
 
 * the fast path (``DistFlowModel.solve_tick``: conic program built once, Clarabel data update
   per tick; the time covers data update, solve and read-out);
-* the cvxpy reference rebuilt and solved every tick (``solve_cvxpy_tick``, Clarabel as solver);
+* the cvxpy reference rebuilt and solved every tick (``solve_cvxpy_tick`` of
+  ``tests/dso/distflow_reference.py``, Clarabel as solver);
 * pandapower's AC OPF ``runopp`` (PYPOWER interior point) on the same feeder and tick.
 
 The runopp model differs from ours where pandapower cannot express it: the DG's |Q| cost and the
@@ -25,23 +26,19 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
-import sys
 import time
 import warnings
 from pathlib import Path
 
+import _paths
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "ros_ws" / "src" / "dso_node"))
+_paths.add_tests("dso")  # the cvxpy reference lives with the tests that check the fast path
 
-from dso_node.distflow import (  # noqa: E402
-    DistFlowModel,
-    DsoSetup,
-    TickResult,
-    default_setup,
-    solve_cvxpy_tick,
-)
+from distflow_reference import solve_cvxpy_tick  # noqa: E402
+
+from dso_node.devices import DsoSetup, default_setup  # noqa: E402
+from dso_node.distflow import DistFlowModel, TickResult  # noqa: E402
 from dso_node.profiles import day_profiles  # noqa: E402
 
 

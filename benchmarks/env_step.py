@@ -40,9 +40,9 @@ for _pkg in ("tsodso_core", "dso_node", "tso_node", "ev_agents"):
     sys.path.insert(0, str(ROOT / "ros_ws" / "src" / _pkg))
 
 from ev_agents.dispatch import ACTION_DIM, ACTION_HIGH, ACTION_LOW  # noqa: E402
-from ev_agents.env import TsoDsoEvEnv  # noqa: E402
-from ev_agents.schedules import DayAheadProvider  # noqa: E402
+from tso_node.schedules import DayAheadProvider  # noqa: E402
 from tsodso_core.scenario import load_scenario  # noqa: E402
+from tsodso_env.env import TsoDsoEvEnv  # noqa: E402
 
 CONFIGS = (("ieee33", 120), ("ieee69", 500), ("ieee69", 700))
 # Vehicles the TSO sees in every config: the TSO case is sized for 120 agents x 50 vehicles, so

@@ -29,8 +29,9 @@ from tso_synthetic_fleet import synthetic_forecast  # noqa: E402  (seeded synthe
 
 from tso_node.case import load_tso_case  # noqa: E402
 from tso_node.day_ahead import DayAheadPlanner  # noqa: E402
-from tso_node.fcuc import pricing_problem, solve_day_ahead  # noqa: E402
+from tso_node.fcuc import solve_day_ahead  # noqa: E402
 from tso_node.frequency import simulate_schedule_period  # noqa: E402
+from tso_node.pricing import pricing_problem  # noqa: E402
 from tsodso_core.scenario import load_scenario  # noqa: E402
 
 

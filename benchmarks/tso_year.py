@@ -33,9 +33,9 @@ from tso_node.day_ahead import DayAheadPlanner  # noqa: E402
 from tso_node.fcuc import (  # noqa: E402
     CommitmentTimeoutError,
     SecurityInfeasibleError,
-    precheck_day,
     solve_day_ahead,
 )
+from tso_node.security import precheck_day  # noqa: E402
 from tsodso_core.scenario import load_scenario  # noqa: E402
 
 

@@ -121,14 +121,15 @@ def print_summary(run_dir: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     _import_path()
+    from tsodso_bringup.plan import PlanError, check_plan, plan_nodes
     from tsodso_core.launcher import Supervisor
-    from tsodso_core.plan import plan_nodes
     from tsodso_core.runfolder import new_run_dir
     from tsodso_core.scenario import ScenarioError, dump_scenario, load_scenario
 
     try:
         scenario = load_scenario(args.scenario, overrides_from(args))
-    except ScenarioError as exc:
+        check_plan(scenario)  # e.g. the hosts' starting policy, before any node starts
+    except (ScenarioError, PlanError) as exc:
         print(f"launch.py: error: {exc}", file=sys.stderr)
         return 2
     out_dir = Path(scenario["run"]["out_dir"])

@@ -32,7 +32,7 @@ demand:
   # grid at its EHV connection, net of embedded generation), falls to 8 % of its peak: on 147 of
   # the 366 days the minimum stable generation of every commitment meeting the RoCoF and nadir
   # limits exceeded the night demand, and the day had no secure schedule. With HS17 every day
-  # of 2016 passes that check (tso_node.fcuc._precheck_min_generation).
+  # of 2016 passes that check (tso_node.security._precheck_min_generation).
   simbench_profile: HS17
   # Split of the demand between buses: case6ww's Pd (70/70/70 MW at buses 4, 5, 6).
   bus_shares: from_case

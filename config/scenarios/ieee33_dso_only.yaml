@@ -1,7 +1,7 @@
 # Stage 2 grid alone: the modified IEEE 33-bus feeder of ieee33_test_day.yaml with no TSO and no
 # EVs; the substation buys at a constant price. For grid studies and the DSO's own tests.
 # Every modification of the case is written here (line data is not altered). Sizes and reasons:
-# see dso_node.distflow.default_setup. Demand/PV: SimBench 2016 15-min profiles (the paper used
+# see dso_node.devices.default_setup. Demand/PV: SimBench 2016 15-min profiles (the paper used
 # Ausgrid data), case loads as each bus's peak.
 name: ieee33_dso_only
 seed: 7

@@ -1,7 +1,7 @@
 # The paper's two-stage setting (Sec. V.A): modified 6-bus transmission network (TSO), modified
 # IEEE 33-bus feeder (DSO) and 120 EVs on two charging-station groups, one December test day.
 # Every modification of the case is written here (line data is not altered). Sizes and reasons:
-# see dso_node.distflow.default_setup. Demand/PV: SimBench 2016 15-min profiles (the paper used
+# see dso_node.devices.default_setup. Demand/PV: SimBench 2016 15-min profiles (the paper used
 # Ausgrid data), case loads as each bus's peak.
 name: ieee33_test_day
 seed: 7

@@ -1,6 +1,6 @@
 # Scalability setting (paper Sec. V.D): the modified 6-bus transmission network, the modified IEEE
 # 69-bus feeder (matpower case69.m) with eight charging-station groups and 500 EVs, one December
-# test day. Feeder sizes and reasons: dso_node.distflow.default_setup.
+# test day. Feeder sizes and reasons: dso_node.devices.default_setup.
 name: ieee69_test_day
 seed: 7
 day: 2016-12-07

@@ -6,7 +6,8 @@ import datetime as dt
 
 import pytest
 
-from dso_node.distflow import DistFlowModel, default_setup
+from dso_node.devices import default_setup
+from dso_node.distflow import DistFlowModel
 from dso_node.profiles import day_profiles
 
 

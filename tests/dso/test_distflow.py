@@ -6,17 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pandapower as pp
 import pytest
+from distflow_reference import solve_cvxpy_tick
 
-from dso_node.distflow import (
-    DgUnit,
-    DistFlowModel,
-    DsoSetup,
-    GridSettings,
-    PvUnit,
-    SetupError,
-    default_setup,
-    solve_cvxpy_tick,
-)
+from dso_node.devices import DgUnit, DsoSetup, GridSettings, PvUnit, SetupError, default_setup
+from dso_node.distflow import DistFlowModel
 from dso_node.feeder import FeederError
 
 TICKS = (2 * 4, 8 * 4, 13 * 4, 19 * 4)  # 02:00, 08:00, 13:00, 19:00

@@ -7,7 +7,7 @@ import datetime as dt
 import numpy as np
 import pytest
 
-from dso_node.distflow import PvUnit
+from dso_node.devices import PvUnit
 from dso_node.feeder import load_feeder
 from dso_node.profiles import (
     ProfileError,

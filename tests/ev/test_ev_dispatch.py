@@ -6,16 +6,17 @@ import time
 
 import numpy as np
 import pytest
+from ev_reference import map_actions_reference
 
 from ev_agents.dispatch import (
     ActionError,
     FleetDay,
     map_actions,
-    map_actions_reference,
     reward,
     user_satisfaction,
 )
-from ev_agents.fleet import TICK_H, EvLimits, Fleet
+from tsodso_core.clock import TICK_H
+from tsodso_core.fleet import EvLimits, Fleet
 
 TOL = 1e-9
 

@@ -14,13 +14,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ev_reference import as_reference
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
-from ev_agents.dispatch import TICK_H, ActionError
-from ev_agents.env import EnvConfigError, TsoDsoEvEnv
-from ev_agents.policy import OBS_LAYOUT
-from ev_agents.schedules import DayAheadProvider, default_case_path
+from ev_agents.dispatch import ActionError
+from ev_agents.observation import OBS_LAYOUT
+from tso_node.schedules import DayAheadProvider, default_case_path
+from tsodso_core.clock import TICK_H
 from tsodso_core.scenario import load_scenario
+from tsodso_env.env import EnvConfigError, TsoDsoEvEnv
 
 ROOT = Path(__file__).resolve().parents[2]
 N_TICKS = 8
@@ -97,7 +99,7 @@ def test_vectorised_equals_per_agent(scenario: dict, provider: DayAheadProvider)
     actions[3][:, 1] = -np.inf  # clipped to full discharging, departures still guaranteed
     actions[4][:, 0] = 1.0  # all the FR reserve offered
     vec = make_env(scenario, provider, fleet_cfg=EARLY_HOME)
-    ref = make_env(scenario, provider, fleet_cfg=EARLY_HOME, mapping="reference")
+    ref = as_reference(make_env(scenario, provider, fleet_cfg=EARLY_HOME))
     a, b = _run(vec, 5, actions), _run(ref, 5, actions)
     assert vec.core.day == ref.core.day
     connected_any = False
@@ -162,7 +164,7 @@ def test_step_is_consistent_with_its_inputs(scenario: dict, provider: DayAheadPr
         expect_e = np.where(conn, e0 + gain, e0 - travel)
         np.testing.assert_allclose(obs[:, COL["energy_kwh"]], expect_e, atol=1e-6)
         assert done == (t == N_TICKS - 1)
-    assert "user_satisfaction" in info
+    assert info["end_of_day"]["user_satisfaction"] == core.fleet_day.user_satisfaction()
 
 
 def test_cache_is_used_on_the_second_reset(scenario: dict, tmp_path: Path, caplog) -> None:
@@ -196,7 +198,7 @@ def test_cache_is_used_on_the_second_reset(scenario: dict, tmp_path: Path, caplo
     files[0].write_text("{not json")
     third = DayAheadProvider(cache_dir=tmp_path)
     env3 = make_env(scenario, third)
-    with caplog.at_level(logging.WARNING, logger="ev_agents.schedules"):
+    with caplog.at_level(logging.WARNING, logger="tso_node.schedules"):
         env3.reset(options={"day": day})
     assert third.n_solves == 1 and "unusable day-ahead cache file" in caplog.text
     assert json.loads(files[0].read_text())["format"] == "tsodso-day-ahead-cache"
@@ -254,7 +256,7 @@ def test_unwritable_cache_keeps_the_schedule(scenario: dict, tmp_path: Path, cap
     blocker.write_text("")
     provider = DayAheadProvider(cache_dir=blocker / "day_ahead")
     env = make_env(scenario, provider)
-    with caplog.at_level(logging.WARNING, logger="ev_agents.schedules"):
+    with caplog.at_level(logging.WARNING, logger="tso_node.schedules"):
         env.reset(options={"day": DAYS[1]})
     assert "cannot write the day-ahead cache" in caplog.text
     assert env.core.schedule.cache_path is None and provider.n_solves == 1
@@ -265,7 +267,7 @@ def test_live_host_matches_the_environment(scenario: dict, provider: DayAheadPro
     """The EV host node's core sees, does and earns exactly what the environment does, so a
     policy trained offline behaves the same in the live graph."""
     from ev_agents.host import EvHost, HostSchedule
-    from ev_agents.policy import ActorCritic
+    from ev_agents.network import ActorCritic
 
     env = make_env(scenario, provider)
     core = env.core
@@ -289,7 +291,7 @@ def test_live_host_matches_the_environment(scenario: dict, provider: DayAheadPro
 def test_infeasible_days_are_skipped_and_remembered(scenario: dict, tmp_path: Path) -> None:
     """A day the TSO proves infeasible is remembered next to the cache; drawing skips it, and
     forcing it raises with the reason."""
-    from ev_agents.schedules import DayInfeasibleError
+    from tso_node.schedules import DayInfeasibleError
 
     # A RoCoF limit only met with every unit on: their minimum stable generation (4.48 GW) fits
     # the night demand of 2016-11-27 (5.3-5.7 GW from 00:00 to 02:00) but not of 2016-07-31
@@ -307,3 +309,57 @@ def test_infeasible_days_are_skipped_and_remembered(scenario: dict, tmp_path: Pa
     assert provider.n_solves == 1  # the bad day's verdict came from disk, not a new solve
     with pytest.raises(DayInfeasibleError, match=f"FC-UC of {bad} is infeasible"):
         env.core.reset_arrays(day=bad)
+
+
+def test_env_copies_and_pickles_as_vector_env_wrappers_need(
+    scenario: dict, provider: DayAheadProvider
+) -> None:
+    """Deep-copied and pickled after a reset, a copy steps exactly as the original does."""
+    import copy
+    import pickle
+
+    env = make_env(scenario, provider, fleet_cfg=EARLY_HOME)
+    assert env.render_mode is None and env.render() is None
+    env.reset(seed=3)
+    clone = copy.deepcopy(env)
+    thawed = pickle.loads(pickle.dumps(env))
+    rng = np.random.default_rng(5)
+    for _ in range(N_TICKS):
+        actions = {a: rng.uniform(-1, 1, 3) for a in env.agents}
+        outs = [e.step(actions) for e in (env, clone, thawed)]
+        for other in outs[1:]:
+            for a in env.possible_agents:
+                np.testing.assert_array_equal(outs[0][0][a], other[0][a])
+                assert outs[0][1][a] == other[1][a]
+    end = outs[0][4][env.possible_agents[0]]["end_of_day"]
+    assert end == outs[1][4][env.possible_agents[0]]["end_of_day"]
+    # The day's end results are in every agent's info of the last step.
+    assert 0.0 <= end["user_satisfaction"] <= 1.0 and end["n_departures"] >= 1
+    assert isinstance(end["end_target_met"], bool) and "n_end_targets_met" in end
+    with pytest.raises(EnvConfigError, match="render_mode"):
+        make_env(scenario, provider, render_mode="human")
+
+
+def test_env_and_live_graph_draw_one_fleet(scenario: dict, provider: DayAheadProvider) -> None:
+    """The env's fleet is the draw the TSO node, the hosts and the launcher make."""
+    from ev_agents.host import EvHost
+    from tso_node.day_ahead import DayAheadPlanner
+    from tsodso_core.fleet import fleet_from_scenario
+    from tsodso_env.env import scenario_for_env
+
+    env = make_env(scenario, provider)
+    live = scenario_for_env(scenario, n_ev=N_EV)
+    fleet = fleet_from_scenario(live)
+    assert env.core.fleet.agent_ids == fleet.agent_ids
+    for name in ("e_min_kwh", "e_max_kwh", "p_max_kw", "s_max_kva", "efficiency"):
+        np.testing.assert_array_equal(
+            getattr(env.core.fleet.limits, name), getattr(fleet.limits, name)
+        )
+    day = DAYS[0]
+    planner = DayAheadPlanner.from_scenario({**live, "day": day})
+    np.testing.assert_array_equal(
+        planner.forecast(day).connected, env.core.fleet.forecast(env.core.fleet.day(day)).connected
+    )
+    host = EvHost({**live, "day": day}, [s["name"] for s in live["dso"]["stations"]], "h")
+    assert host.ev_ids == list(fleet.agent_ids)
+    np.testing.assert_array_equal(host.fleet_day.plan.e_init_kwh, fleet.day(day).e_init_kwh)

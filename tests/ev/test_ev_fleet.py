@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ev_agents.fleet import (
+from tsodso_core.fleet import (
     HOME,
     OFFICE,
     TICK_H,

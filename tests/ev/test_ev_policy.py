@@ -1,4 +1,4 @@
-"""Shared actor-critic policy, checkpoints and rule-based policies (ev_agents.policy)."""
+"""Shared actor-critic policy, checkpoints and rule-based policies (ev_agents.network, ...)."""
 
 from __future__ import annotations
 
@@ -8,23 +8,12 @@ import numpy as np
 import pytest
 import torch
 
+from ev_agents.checkpoint import PolicyFileError, load_policy, policy_sha256, save_policy
 from ev_agents.dispatch import FleetDay
-from ev_agents.fleet import Fleet
-from ev_agents.policy import (
-    HIDDEN_SIZES,
-    OBS_LAYOUT,
-    PAPER_OBS_LAYOUT,
-    ActorCritic,
-    PolicyFileError,
-    PriceFollowingPolicy,
-    UncoordinatedPolicy,
-    build_observations,
-    load_policy,
-    make_rule_policy,
-    policy_sha256,
-    raw_to_env_actions,
-    save_policy,
-)
+from ev_agents.network import HIDDEN_SIZES, ActorCritic, raw_to_env_actions
+from ev_agents.observation import OBS_LAYOUT, PAPER_OBS_LAYOUT, build_observations
+from ev_agents.rules import PriceFollowingPolicy, UncoordinatedPolicy, make_rule_policy
+from tsodso_core.fleet import Fleet
 
 META = {"scenario": "ieee33_120ev", "training_command": "scripts/train --scenario ieee33_120ev"}
 
@@ -160,8 +149,16 @@ def test_wrong_files_refused(tmp_path):
         load_policy(path, expected_act_dim=2)
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"this is not a torch file at all")
-    with pytest.raises(PolicyFileError, match="not a readable policy checkpoint"):
+    with pytest.raises(PolicyFileError, match="not a policy checkpoint written by save_policy"):
         load_policy(garbage)
+    # A pickle with code in it (torch refuses it under weights_only): refused, without torch's
+    # advice to load it with weights_only=False.
+    evil = tmp_path / "evil.pt"
+    torch.save({"format": "tsodso-ev-policy", "payload": _Opaque()}, evil)
+    with pytest.raises(PolicyFileError) as info:
+        load_policy(evil)
+    assert "weights_only" not in str(info.value) and "save_policy" in str(info.value)
+    assert info.value.__cause__ is None
     with pytest.raises(PolicyFileError, match="does not exist"):
         load_policy(tmp_path / "missing.pt")
     plain = tmp_path / "plain_state_dict.pt"
@@ -241,7 +238,8 @@ def test_price_following_policy():
 def test_checkpoint_carries_the_weights_sha256_and_detects_tampering(tmp_path) -> None:
     import torch
 
-    from ev_agents.policy import ActorCritic, load_policy, save_policy, state_dict_sha256
+    from ev_agents.checkpoint import load_policy, save_policy, state_dict_sha256
+    from ev_agents.network import ActorCritic
 
     policy = ActorCritic(seed=5)
     path = save_policy(tmp_path / "p.pt", policy, {"scenario": "s", "training_command": "t"})
@@ -253,3 +251,32 @@ def test_checkpoint_carries_the_weights_sha256_and_detects_tampering(tmp_path) -
     torch.save(blob, path)
     with pytest.raises(PolicyFileError, match="state_dict_sha256"):
         load_policy(path)
+
+
+class _Opaque:
+    """An arbitrary class: weights_only loading refuses to unpickle it."""
+
+
+def test_flat_parameters_follow_the_wire_order_and_round_trip() -> None:
+    from ev_agents.checkpoint import (
+        flatten_parameters,
+        load_flat_parameters,
+        parameter_layout,
+        unflatten_parameters,
+    )
+
+    a, b = ActorCritic(seed=1), ActorCritic(seed=2)
+    layout = parameter_layout(a)
+    assert [n for n, _ in layout] == [n for n, _ in a.named_parameters()]
+    flat = flatten_parameters(a)
+    assert flat.dtype == np.float32 and flat.size == sum(p.numel() for p in a.parameters())
+    first = dict(a.named_parameters())[layout[0][0]]
+    np.testing.assert_array_equal(flat[: first.numel()], first.detach().numpy().ravel())
+    reordered = dict(reversed(list(a.named_parameters())))
+    np.testing.assert_array_equal(flatten_parameters(reordered, layout), flat)
+    load_flat_parameters(b, flat)
+    np.testing.assert_array_equal(flatten_parameters(b), flat)
+    back = unflatten_parameters(flat, layout)
+    assert all(tuple(back[n].shape) == shape for n, shape in layout)
+    with pytest.raises(ValueError, match="different shapes"):
+        unflatten_parameters(flat[:-1], layout)

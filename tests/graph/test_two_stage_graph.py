@@ -30,7 +30,9 @@ N_TICKS = 48  # room for a restarted host to rejoin on a slow, loaded machine
 
 def _policies(folder: Path) -> tuple[Path, Path]:
     """A valid checkpoint (randomly initialised, the live layout) and one of the wrong layout."""
-    from ev_agents.policy import PAPER_OBS_LAYOUT, ActorCritic, save_policy
+    from ev_agents.checkpoint import save_policy
+    from ev_agents.network import ActorCritic
+    from ev_agents.observation import PAPER_OBS_LAYOUT
 
     folder.mkdir()
     good, bad = folder / "random_init.pt", folder / "paper_layout.pt"
@@ -274,3 +276,34 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
     assert summary["dso"]["n_ticks"] == N_TICKS and "revenue" in summary["ev"]
     for name in ("tso_prices", "tso_commitment", "ev_schedule", "f_v_profile"):
         assert (run_dir / "figures" / f"{name}.png").stat().st_size > 10_000
+    # One fleet draw: the environment draws, from the run's resolved scenario, exactly the fleet
+    # the TSO scheduled and the hosts ran (ids, stations, buses, limits, plug-in pattern).
+    from tso_node.schedules import DayAheadProvider
+    from tsodso_core.scenario import load_scenario
+    from tsodso_env.env import TsoDsoEvEnv
+
+    resolved = load_scenario(run_dir / "config.yaml")
+    env = TsoDsoEvEnv(
+        resolved,
+        split="test",
+        days=[resolved["day"]],
+        provider=DayAheadProvider.from_scenario(resolved, cache_dir=tmp_path / "cache"),
+    )
+    fleet = env.core.fleet
+    assert list(fleet.agent_ids) == list(day["ev_agent_ids"])
+    first = ev.sort_values("tick").groupby("ev_id").first()
+    idx = [fleet.agent_ids.index(a) for a in first.index]
+    lim = fleet.limits
+    for col, values in (
+        ("e_min_kwh", lim.e_min_kwh),
+        ("e_max_kwh", lim.e_max_kwh),
+        ("p_max_kw", lim.p_max_kw),
+        ("s_max_kva", lim.s_max_kva),
+        ("bus", np.asarray(fleet.bus)),
+    ):
+        np.testing.assert_allclose(first[col].to_numpy(), np.asarray(values)[idx], rtol=1e-12)
+    plan = fleet.day(resolved["day"])
+    for ev_id, rows in ev.groupby("ev_id"):
+        i = fleet.agent_ids.index(ev_id)
+        ticks = rows["tick"].to_numpy()
+        np.testing.assert_array_equal(rows["connected"].to_numpy(), plan.connected[ticks, i])

@@ -133,3 +133,62 @@ def test_launcher_dry_run_prints_commands(tmp_path: Path) -> None:
     assert "-m dso_node.node --ros-args -r __node:=dso_node --params-file" in proc.stdout
     assert "n_ticks: 3" in proc.stdout and "use_sim_time: true" in proc.stdout
     assert not (tmp_path / "runs").exists()
+
+
+def _launch(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(REPO / "scripts" / "launch.py"), *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+@pytest.mark.parametrize("bad", ["2016-13-01", "2016-02-30", "yesterday"])
+def test_a_bad_date_is_one_line_naming_the_key(tmp_path: Path, bad: str) -> None:
+    with pytest.raises(ScenarioError, match=rf"key 'day': '{bad}' is not a date"):
+        load_scenario(DEFAULT, dict([parse_override(f"day={bad}")]))
+    path = _write(tmp_path, f"name: x\nday: {bad}\n")
+    assert "line 2" in _error(path) and "'day'" in _error(path)
+    proc = _launch("--set", f"day={bad}", "--out-dir", str(tmp_path / "runs"))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "key 'day'" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_a_missing_starting_policy_fails_before_any_node_starts(tmp_path: Path) -> None:
+    out_dir = tmp_path / "runs"
+    proc = _launch("--set", "ev.policy=missing.pt", "--out-dir", str(out_dir))
+    assert proc.returncode == 2, proc.stderr
+    assert "ev.policy" in proc.stderr and "missing.pt" in proc.stderr
+    assert "does not exist" in proc.stderr
+    assert not out_dir.exists()  # no run folder: nothing was started
+    proc = _launch("--set", "ev.policy=rule:nope", "--out-dir", str(out_dir), "--dry-run")
+    assert proc.returncode == 2 and "unknown rule policy" in proc.stderr
+
+
+def test_sections_are_registered_by_their_owners() -> None:
+    from tsodso_core import scenario
+
+    owners = scenario.exported_modules()
+    assert "dso_node.scenario_section" in owners and "tso_node.scenario_section" in owners
+    core_source = Path(scenario.__file__).read_text()
+    for upper in ("dso_node", "tso_node", "ev_agents", "tsodso_env", "lapg_trainer"):
+        assert upper not in core_source, f"the core names {upper}"
+    sc = load_scenario(DEFAULT)
+    assert list(sc)[:4] == ["name", "seed", "day", "n_ticks"] and "dso" in sc and "tso" in sc
+
+
+def test_a_new_section_registers_without_editing_the_core(tmp_path: Path) -> None:
+    from tsodso_core import scenario
+
+    scenario.register_section(
+        "demo_section",
+        scenario.section("a test section", rate=scenario.Field(float, "a rate", default=1.0)),
+    )
+    try:
+        path = _write(tmp_path, "name: x\nday: 2016-12-07\ndemo_section: {rate: 2}\n")
+        assert load_scenario(path)["demo_section"] == {"rate": 2.0}
+        bad = _write(tmp_path, "name: x\nday: 2016-12-07\ndemo_section: {rte: 2}\n")
+        assert "'demo_section.rte'" in _error(bad)
+    finally:
+        scenario._SECTIONS.pop("demo_section")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from tso_synthetic_fleet import CASE_YAML, DAY, SHORT_FIRST, SHORT_T, synthetic_forecast
 
-from tso_node.case import PERIOD_H, load_tso_case
+from tso_node.case import load_tso_case
 from tso_node.fcuc import (
     CommitmentTimeoutError,
     EvForecastError,
@@ -17,6 +17,7 @@ from tso_node.fcuc import (
     solve_day_ahead,
 )
 from tso_node.frequency import simulate_schedule_period
+from tsodso_core.clock import TICK_H
 
 
 def _counts(case, res):
@@ -133,7 +134,7 @@ def test_prices_match_finite_differences(case, short_forecast, short_result):
         fd = (
             (pp.solve(extra_demand_mw=e)["objective"] - pp.solve(extra_demand_mw=-e)["objective"])
             / (2 * d)
-            / PERIOD_H
+            / TICK_H
         )
         assert res.lmp_gbp_per_mwh[t, b] > 1.0
         assert res.lmp_gbp_per_mwh[t, b] == pytest.approx(fd, rel=0.02)
@@ -149,7 +150,7 @@ def test_prices_match_finite_differences(case, short_forecast, short_result):
                 - pp.solve(extra_ev_reserve_mw=-e)["objective"]
             )
             / (2 * d)
-            / PERIOD_H
+            / TICK_H
         )
         assert res.fr_price_gbp_per_mw_h[t] == pytest.approx(fd, rel=0.02), f"period {t}"
         checked += 1

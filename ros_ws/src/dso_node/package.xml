@@ -12,5 +12,6 @@
   <exec_depend>tsodso_core</exec_depend>
   <export>
     <build_type>ament_python</build_type>
+    <tsodso_scenario module="dso_node.scenario_section"/>
   </export>
 </package>

@@ -7,6 +7,8 @@
   <maintainer email="maintainers@tsodso.org">tsodso maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

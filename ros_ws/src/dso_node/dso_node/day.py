@@ -13,9 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from dso_node.distflow import DistFlowModel, DsoSetup, TickResult
+from dso_node.devices import DsoSetup
+from dso_node.distflow import DistFlowModel, TickResult
 from dso_node.feeder import Feeder, load_feeder
-from dso_node.profiles import TICK_S, DayProfiles, day_profiles
+from dso_node.profiles import DayProfiles, day_profiles
+from tsodso_core.clock import TICK_S, tick_time
 
 TICK_COLUMNS = (
     "tick",
@@ -35,12 +37,6 @@ TICK_COLUMNS = (
 
 class PriceError(ValueError):
     """The substation price source of a scenario cannot be used; the message says why and how."""
-
-
-def tick_time(day: dt.date, tick: int) -> dt.datetime:
-    """Start of ``tick`` on ``day`` (UTC; 15-minute ticks from midnight)."""
-    start = dt.datetime.combine(day, dt.time(0, 0), tzinfo=dt.UTC)
-    return start + dt.timedelta(seconds=tick * TICK_S)
 
 
 def substation_prices(scenario: dict[str, Any], n_ticks: int) -> np.ndarray | None:
@@ -105,6 +101,9 @@ class DaySummary:
     n_voltage_violations: int = 0
     n_ampacity_violations: int = 0
     max_relaxation_gap_pu: float = 0.0
+    max_relaxation_gap_first_pu: float = 0.0
+    resolved_ticks: list[int] = field(default_factory=list)
+    inexact_ticks: list[int] = field(default_factory=list)
     solve_ms: list[float] = field(default_factory=list)
     cost_gbp: float = 0.0
     losses_kwh: float = 0.0
@@ -124,6 +123,13 @@ class DaySummary:
         self.n_voltage_violations += int(r.n_voltage_violations)
         self.n_ampacity_violations += int(r.n_ampacity_violations)
         self.max_relaxation_gap_pu = max(self.max_relaxation_gap_pu, float(r.relaxation_gap_pu))
+        self.max_relaxation_gap_first_pu = max(
+            self.max_relaxation_gap_first_pu, float(r.relaxation_gap_first_pu)
+        )
+        if r.exactness_resolves:
+            self.resolved_ticks.append(tick)
+        if not r.relaxation_exact:
+            self.inexact_ticks.append(tick)
         self.solve_ms.append(float(r.solve_time_ms))
         self.cost_gbp += float(r.cost_gbp_per_h) * TICK_S / 3600.0
         self.losses_kwh += float(r.losses_kw) * TICK_S / 3600.0
@@ -145,6 +151,9 @@ class DaySummary:
             "n_voltage_violations": self.n_voltage_violations,
             "n_ampacity_violations": self.n_ampacity_violations,
             "max_relaxation_gap_pu": self.max_relaxation_gap_pu,
+            "max_relaxation_gap_first_solve_pu": self.max_relaxation_gap_first_pu,
+            "exactness_resolved_ticks": self.resolved_ticks,
+            "inexact_ticks": self.inexact_ticks,
             "solve_median_ms": float(np.median(solve)),
             "solve_max_ms": float(np.max(solve)),
             "dso_cost_gbp": self.cost_gbp,
@@ -165,6 +174,9 @@ class DaySummary:
             f"{d['n_voltage_violations']} voltage, {d['n_ampacity_violations']} ampacity",
             f"  cost {d['dso_cost_gbp']:.2f} GBP, losses {d['losses_kwh']:.1f} kWh, "
             f"max relaxation gap {d['max_relaxation_gap_pu']:.2e} p.u.",
+            f"  relaxation: {len(d['exactness_resolved_ticks'])} ticks re-solved to be exact "
+            f"(first-solve gap up to {d['max_relaxation_gap_first_solve_pu']:.2e} p.u.), "
+            f"{len(d['inexact_ticks'])} still inexact",
             f"  solve time median {d['solve_median_ms']:.2f} ms, max {d['solve_max_ms']:.2f} ms",
         ]
 
@@ -196,7 +208,14 @@ class DsoDay:
         ev_p_kw: np.ndarray | None = None,
         ev_q_kvar: np.ndarray | None = None,
     ) -> TickResult:
-        """Solve tick ``tick`` with the EVs' per-bus P (+ = charging) and Q (+ = injecting)."""
+        """Solve tick ``tick`` with the EVs' per-bus P (+ = charging) and Q (+ = injecting).
+
+        The SOC relaxation of the result is exact (``relaxation_gap_pu`` ≤
+        ``GridSettings.relaxation_gap_tol_pu``): a tick that is not at first (negative λ^T) is
+        re-solved with its losses surcharged (``DistFlowModel.solve_tick``; ``exactness_resolves``
+        > 0 says so). Should the re-solves be spent first, ``relaxation_exact`` is False and the
+        summary lists the tick under ``inexact_ticks`` (not seen on any 2016 training day).
+        """
         if not 0 <= tick < self.n_ticks:
             raise ValueError(f"tick {tick} is outside 0..{self.n_ticks - 1}")
         zeros = np.zeros(self.feeder.n_bus)

@@ -1,11 +1,18 @@
 """Stage 2 grid: the DSO's SOC-relaxed branch-flow OPF per 15-minute tick and its P/Q-LMPs.
 
+This module is the production model: :class:`DistFlowModel` (built once per feeder, solved per
+tick), its result :class:`TickResult` and the tick's validated inputs :class:`TickData`. The
+devices and settings it is built from live in :mod:`dso_node.devices` (re-exported here); the
+feeder cases in :mod:`dso_node.feeder`; an independent cvxpy statement of the same model, used
+only to cross-check this one, in ``tests/dso/distflow_reference.py``.
+
 Model (paper Sec. III.B.7, eqs. dso obj … pf_dg), all powers in p.u. of the feeder base
 S_base = ``feeder.base_mva`` (10 MVA), squared voltages ν and squared currents l in p.u.:
 
 * eq. dso obj: min Σ_g (c^P_g P^dg_g + c^Q_g |Q^dg_g|) + λ^T (P^gd + ε^gd Q^gd), prices in GBP/kWh
   (GBP/kvarh) times S_base in kW gives GBP/h. Added terms: the voltage/ampacity slack penalties
-  (:class:`GridSettings`) and a tiny loss tie-break (``loss_tiebreak_gbp_per_kwh``), see below.
+  (:class:`GridSettings`), a tiny loss tie-break (``loss_tiebreak_gbp_per_kwh``) and, only on a
+  tick that needs it, the exactness surcharge on losses (see "Exactness re-solve").
 * eqs. acpowerbalance / rcpowerbalance at every bus b, written as "supply − outflow + inflow =
   demand" with the demand (local load, EV charging) as the right-hand side; their duals are the
   P-LMPs / Q-LMPs. **Two deliberate differences from the printed equations:**
@@ -22,16 +29,44 @@ S_base = ``feeder.base_mva`` (10 MVA), squared voltages ν and squared currents 
 * PV: 0 ≤ P^pv ≤ availability (curtailable), ‖(P^pv, Q^pv)‖ ≤ inverter kVA.
 * Root (substation) voltage fixed at ``v_root_pu``.
 
-The relaxation is exact when the objective increases with losses (positive substation price or the
-loss tie-break); ``relaxation_gap_pu`` reports max l ν − P² − Q² so a user can see it.
+``relaxation_gap_pu`` reports max_bp (l_bp ν_b − P_bp² − Q_bp²); 0 means the relaxed solution
+is a power flow. LMPs: with Clarabel's convention (min qᵀx s.t. Ax + s = b, s ∈ K; dual z),
+∂cost*/∂b = −z; a balance row's b is the demand in p.u., so the P-LMP in GBP/kWh =
+−z / S_base[kW]. A positive P-LMP is the cost of one more kW of demand at that bus (same for Q in
+GBP/kvarh).
 
-LMPs: with Clarabel's convention (min qᵀx s.t. Ax + s = b, s ∈ K; dual z), ∂cost*/∂b = −z; a
-balance row's b is the demand in p.u., so the P-LMP in GBP/kWh = −z / S_base[kW]. A positive
-P-LMP is the cost of one more kW of demand at that bus (same for Q in GBP/kvarh).
+Exactness re-solve. The relaxation is exact when the objective strictly increases with every l_bp
+(Farivar & Low, "Branch flow model", 2013; Gan, Li, Topcu & Low, 2015): on a branch whose cone has
+slack, lowering l_bp by δ with P, Q fixed hands the receiving bus r δ more P and x δ more Q, which
+the substation then buys less of, and raises the voltages below by (r² + x²) δ; if that lowers the
+objective, no optimum keeps the slack (unless the move is blocked, e.g. by a binding upper voltage
+limit — hence the gap is checked, not assumed). The objective prices l_bp at
+S_base [(λ^T + tb) r_bp + λ^T ε^gd x_bp] (the purchase the losses cause at the root, and the
+tie-break tb); with λ^T < −tb — PV or wind surplus, the TSO's LMP is then zero or negative — that
+is negative: burning energy in the wires *earns* money and the solver raises l to the ampacity or
+voltage limits (on ieee33, gaps of ~0.7 p.u. and MW of losses that no power flow has). So when
+a solve's gap exceeds ``relaxation_gap_tol_pu`` (:data:`RELAXATION_GAP_TOL_PU`, 1e-5 p.u.), the tick
+is solved again with only the objective's l column changed (a Clarabel data update; constraints, b
+and the other costs as before): it gains S_base w (r_bp + ε^gd x_bp) with
+w = 2^k max(|λ^T|, tb) on re-solve k = 1, 2, …. With k = 1 at λ^T < 0 the net price of a kWh lost
+becomes |λ^T| + tb (and ε^gd |λ^T| per kvarh): losses cost as much as they would at the price
++|λ^T|, the objective increases with every l again and the relaxation is exact. The gap is checked
+again and w doubled, at most ``max_exactness_resolves`` times; one re-solve has sufficed on every
+tick of the 2016 training days (ieee33, stand-in prices: gaps ≤ 1.8e-6 p.u. after it,
+benchmarks/dso_relaxation_year.py). ``TickResult`` says what happened: ``exactness_resolves``
+(0: the first solve was exact and is returned unchanged, bit for bit), ``relaxation_gap_first_pu``,
+``loss_surcharge_gbp_per_kwh`` (w) and ``relaxation_exact``.
 
-The fast path (:class:`DistFlowModel`) builds the sparse conic program once per feeder and per tick
-only updates b and q (``clarabel.DefaultSolver.update``). :func:`build_cvxpy_problem` states the
-same model in cvxpy, independently written, as the reference.
+What the re-solve does to the prices: ``cost_gbp_per_h`` stays eq. dso obj at the true λ^T of the
+(now physical) dispatch; ``objective_gbp_per_h`` and the LMPs, its derivatives, include the
+surcharge. The substation bus keeps P-LMP = λ^T. Elsewhere one more kW of demand at bus b causes
+marginal losses of m_b kW, which the re-solve charges at |λ^T| + tb instead of crediting them at
+λ^T: P-LMP ≈ λ^T (1 − m_b) + tb m_b, between λ^T and 0 and slightly less negative downstream.
+(The inexact first solve's LMPs are set by the burning, with ampacity and voltage limits binding:
+on ieee33 at λ^T = −0.5 GBP/kWh they ran from −0.5 to +0.24; after the re-solve, −0.5 to −0.48.)
+
+The fast path builds the sparse conic program once per feeder and per tick only updates b and q
+(``clarabel.DefaultSolver.update``).
 """
 
 from __future__ import annotations
@@ -39,333 +74,43 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from .feeder import Feeder, FeederError, load_feeder
+from .devices import (
+    RELAXATION_GAP_TOL_PU,
+    STATION_KINDS,
+    ChargingStationGroup,
+    DgUnit,
+    DsoSetup,
+    GridSettings,
+    PvUnit,
+    SetupError,
+    default_setup,
+    device_bus_index,
+)
+from .feeder import Feeder, FeederError
 
-# ----------------------------------------------------------------------------- devices
-
-
-class SetupError(ValueError):
-    """A device, setting or scenario entry that the DSO model cannot use."""
-
-
-def _from_dict(cls: type, d: Mapping[str, Any]) -> Any:
-    if not isinstance(d, Mapping):
-        raise SetupError(f"{cls.__name__} needs a mapping of its fields, got {type(d).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - set(fields))
-    if unknown:
-        raise SetupError(
-            f"unknown key(s) {', '.join(map(repr, unknown))} for {cls.__name__}: "
-            f"allowed keys are {', '.join(fields)}"
-        )
-    missing = [
-        n
-        for n, f in fields.items()
-        if n not in d
-        and f.default is dataclasses.MISSING
-        and f.default_factory is dataclasses.MISSING
-    ]
-    if missing:
-        raise SetupError(f"{cls.__name__} is missing key(s) {', '.join(map(repr, missing))}")
-    try:
-        return cls(**dict(d))
-    except TypeError as e:
-        raise SetupError(f"{cls.__name__}: {e}") from None
-
-
-def _check_number(owner: str, name: str, value: float, lo: float | None = None) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SetupError(f"{owner}.{name} = {value!r} must be a finite number")
-    if lo is not None and value < lo:
-        raise SetupError(f"{owner}.{name} = {value} must be >= {lo}")
-
-
-@dataclass(frozen=True)
-class PvUnit:
-    """A PV plant: ``bus`` (IEEE), installed DC/AC power ``installed_kw``, inverter rating
-    ``inverter_kva`` (bounds √(P² + Q²)), SimBench profile name ``profile`` (PV1 … PV8)."""
-
-    bus: int
-    installed_kw: float
-    inverter_kva: float
-    profile: str = "PV1"
-
-    def __post_init__(self) -> None:
-        _check_number("PvUnit", "installed_kw", self.installed_kw, 0.0)
-        _check_number("PvUnit", "inverter_kva", self.inverter_kva, 0.0)
-        if not isinstance(self.profile, str):
-            raise SetupError(f"PvUnit.profile = {self.profile!r} must be a SimBench PV name")
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> PvUnit:
-        return _from_dict(cls, d)
-
-
-@dataclass(frozen=True)
-class DgUnit:
-    """A dispatchable distributed generator (eqs. acpowerdg, rcpowerdg, pf_dg).
-
-    ``min_power_factor`` is δ^dg (|Q| ≤ P tan(acos δ)); costs c^P in GBP/kWh and c^Q in GBP/kvarh
-    (of |Q|) enter eq. dso obj.
-    """
-
-    bus: int
-    p_min_kw: float
-    p_max_kw: float
-    s_max_kva: float
-    min_power_factor: float
-    cost_p_gbp_per_kwh: float
-    cost_q_gbp_per_kvarh: float
-    name: str = "dg"
-
-    def __post_init__(self) -> None:
-        for n in (
-            "p_min_kw",
-            "p_max_kw",
-            "s_max_kva",
-            "cost_p_gbp_per_kwh",
-            "cost_q_gbp_per_kvarh",
-        ):
-            _check_number("DgUnit", n, getattr(self, n), 0.0)
-        _check_number("DgUnit", "min_power_factor", self.min_power_factor)
-        if not 0.0 < self.min_power_factor <= 1.0:
-            raise SetupError(f"DgUnit.min_power_factor = {self.min_power_factor} must be in (0, 1]")
-        if self.p_min_kw > self.p_max_kw or self.p_min_kw > self.s_max_kva:
-            raise SetupError(
-                f"DgUnit {self.name}: p_min_kw = {self.p_min_kw} exceeds p_max_kw = "
-                f"{self.p_max_kw} or s_max_kva = {self.s_max_kva}: lower p_min_kw"
-            )
-
-    @property
-    def tan_phi(self) -> float:
-        return math.tan(math.acos(self.min_power_factor))
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> DgUnit:
-        return _from_dict(cls, d)
-
-
-STATION_KINDS = ("home", "office")
-
-
-@dataclass(frozen=True)
-class ChargingStationGroup:
-    """A group of chargers of one kind ("home" | "office") connected at IEEE bus ``bus``."""
-
-    name: str
-    kind: str
-    bus: int
-
-    def __post_init__(self) -> None:
-        if self.kind not in STATION_KINDS:
-            raise SetupError(
-                f"charging station {self.name!r}: kind {self.kind!r} is unknown, use "
-                f"{' or '.join(STATION_KINDS)}"
-            )
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> ChargingStationGroup:
-        return _from_dict(cls, d)
-
-
-@dataclass(frozen=True)
-class GridSettings:
-    """Operating limits and model parameters of the DSO OPF.
-
-    * ``v_min_pu`` / ``v_max_pu``: eq. vol limits on |V| (0.95 / 1.05, the paper's Fig. 7 range).
-    * ``v_root_pu``: fixed substation voltage (1.0, the cases' slack set point).
-    * ``epsilon_gd``: ε^gd of eq. dso obj, the price of substation reactive power relative to
-      λ^T. The paper gives no value; 0.05 is an assumption (reactive energy priced at a few per cent
-      of active energy, the order of UK DNO excess-reactive-power charges).
-    * ``voltage_slack_cost_gbp_per_h``: cost per p.u. of squared-voltage slack (1e5). High enough
-      that DG redispatch, PV reactive power and curtailment are always used first: raising ν at the
-      end of either feeder by DG costs of the order of 1e4 GBP/h per p.u.
-    * ``ampacity_slack_cost_gbp_per_h``: cost per unit of relative overload of l̄ (1e5).
-    * ``loss_tiebreak_gbp_per_kwh``: a tiny cost on losses (1e-4) so that l stays on the cone
-      (relaxation exact) even when λ^T is 0; it shifts LMPs by at most ~1e-4 × marginal losses.
-    * ``voltage_tol_pu`` / ``ampacity_tol_pct``: a violation smaller than this is not counted.
-    """
-
-    v_min_pu: float = 0.95
-    v_max_pu: float = 1.05
-    v_root_pu: float = 1.0
-    epsilon_gd: float = 0.05
-    voltage_slack_cost_gbp_per_h: float = 1e5
-    ampacity_slack_cost_gbp_per_h: float = 1e5
-    loss_tiebreak_gbp_per_kwh: float = 1e-4
-    voltage_tol_pu: float = 1e-4
-    ampacity_tol_pct: float = 0.01
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            _check_number("GridSettings", f.name, getattr(self, f.name))
-        if not 0.0 < self.v_min_pu < self.v_max_pu:
-            raise SetupError(
-                f"GridSettings: need 0 < v_min_pu < v_max_pu, got {self.v_min_pu}, {self.v_max_pu}"
-            )
-        if not self.v_root_pu > 0.0:
-            raise SetupError(f"GridSettings.v_root_pu = {self.v_root_pu} must be > 0")
-        for n in (
-            "voltage_slack_cost_gbp_per_h",
-            "ampacity_slack_cost_gbp_per_h",
-            "loss_tiebreak_gbp_per_kwh",
-            "voltage_tol_pu",
-            "ampacity_tol_pct",
-            "epsilon_gd",
-        ):
-            _check_number("GridSettings", n, getattr(self, n), 0.0)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> GridSettings:
-        return _from_dict(cls, d)
-
-
-@dataclass(frozen=True)
-class DsoSetup:
-    """Everything that modifies a feeder for stage 2: devices, stations, settings, load scaling.
-
-    ``load_scale`` multiplies every case load (1 = as cased); ``bus_types`` overrides the SimBench
-    load type of the named IEEE buses (see ``profiles``).
-    """
-
-    feeder: str
-    pv_units: tuple[PvUnit, ...] = ()
-    dg_units: tuple[DgUnit, ...] = ()
-    stations: tuple[ChargingStationGroup, ...] = ()
-    settings: GridSettings = field(default_factory=GridSettings)
-    load_scale: float = 1.0
-    bus_types: dict[int, str] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        _check_number("DsoSetup", "load_scale", self.load_scale, 0.0)
-        feeder = load_feeder(self.feeder)
-        for what, items in (("PV unit", self.pv_units), ("DG", self.dg_units)):
-            for u in items:
-                _bus(feeder, u.bus, f"{what} bus")
-        for s in self.stations:
-            _bus(feeder, s.bus, f"charging station {s.name!r} bus")
-        for b in self.bus_types:
-            _bus(feeder, b, "bus_types bus")
-        names = [s.name for s in self.stations]
-        if len(set(names)) != len(names):
-            raise SetupError(f"charging station names {names} repeat: give each group its own name")
-
-    @property
-    def feeder_data(self) -> Feeder:
-        return load_feeder(self.feeder)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> DsoSetup:
-        """Build from a scenario mapping; lists of devices are lists of mappings."""
-        if not isinstance(d, Mapping):
-            raise SetupError("DsoSetup needs a mapping")
-        allowed = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - allowed)
-        if unknown:
-            raise SetupError(
-                f"unknown key(s) {', '.join(map(repr, unknown))} for DsoSetup: allowed keys are "
-                f"{', '.join(sorted(allowed))}"
-            )
-        if "feeder" not in d:
-            raise SetupError("DsoSetup is missing key 'feeder' (ieee33 or ieee69)")
-        return cls(
-            feeder=d["feeder"],
-            pv_units=tuple(PvUnit.from_dict(x) for x in d.get("pv_units", ())),
-            dg_units=tuple(DgUnit.from_dict(x) for x in d.get("dg_units", ())),
-            stations=tuple(ChargingStationGroup.from_dict(x) for x in d.get("stations", ())),
-            settings=GridSettings.from_dict(d.get("settings", {})),
-            load_scale=d.get("load_scale", 1.0),
-            bus_types={int(k): str(v) for k, v in dict(d.get("bus_types", {})).items()},
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self) | {
-            "pv_units": [dataclasses.asdict(u) for u in self.pv_units],
-            "dg_units": [dataclasses.asdict(u) for u in self.dg_units],
-            "stations": [dataclasses.asdict(s) for s in self.stations],
-        }
-
-
-def _bus(feeder: Feeder, bus: Any, what: str) -> int:
-    try:
-        return feeder.bus_index(bus, what)
-    except FeederError as e:
-        raise SetupError(str(e)) from None
-
-
-def default_setup(name: str) -> DsoSetup:
-    """The "modified" feeders of the paper's case studies, with sizes chosen as follows.
-
-    ieee33 (paper Sec. V.A, Fig. 7 discussion): one conventional diesel DG at bus 17 (the paper's
-    location), PV near the substation at bus 3 (the paper's midday PV bus) and on three laterals,
-    an office charging-station group at bus 3 (midday charging) and a home group at bus 13.
-    ieee69 (paper Sec. V.D): eight charging-station groups (six home, two office — the paper's
-    CS 8 is a working area) spread over the feeder's laterals, PV on five buses, one diesel DG at
-    bus 61 (the feeder's largest load, at the weak end of lateral 53–65).
-
-    Sizes: installed PV ≈ 43 % of the case's peak load (1.6 MWp on ≈3.7–3.8 MW), "high PV
-    penetration" as in the paper; inverters 1.1 × kWp so they keep reactive headroom at full
-    output. The diesel DG is a 500 kW / 625 kVA genset (rated 0.8 pf, the usual genset rating),
-    δ = 0.8; cost 0.25 GBP/kWh ≈ fuel at ~0.9 GBP/litre for ~3.6 kWh_e per litre; c^Q = 0.01
-    GBP/kvarh (assumption: wear and extra losses for reactive output). Load profile types follow the
-    profiles module's default mapping.
-    """
-    if name == "ieee33":
-        pv = (
-            PvUnit(bus=3, installed_kw=500.0, inverter_kva=550.0, profile="PV1"),
-            PvUnit(bus=14, installed_kw=300.0, inverter_kva=330.0, profile="PV2"),
-            PvUnit(bus=25, installed_kw=400.0, inverter_kva=440.0, profile="PV3"),
-            PvUnit(bus=30, installed_kw=400.0, inverter_kva=440.0, profile="PV4"),
-        )
-        dg = (_diesel(17),)
-        cs = (
-            ChargingStationGroup(name="office", kind="office", bus=3),
-            ChargingStationGroup(name="home", kind="home", bus=13),
-        )
-    elif name == "ieee69":
-        pv = (
-            PvUnit(bus=12, installed_kw=300.0, inverter_kva=330.0, profile="PV1"),
-            PvUnit(bus=27, installed_kw=300.0, inverter_kva=330.0, profile="PV2"),
-            PvUnit(bus=50, installed_kw=400.0, inverter_kva=440.0, profile="PV3"),
-            PvUnit(bus=64, installed_kw=400.0, inverter_kva=440.0, profile="PV4"),
-            PvUnit(bus=35, installed_kw=200.0, inverter_kva=220.0, profile="PV5"),
-        )
-        dg = (_diesel(61),)
-        cs = (
-            ChargingStationGroup(name="cs1", kind="home", bus=11),
-            ChargingStationGroup(name="cs2", kind="office", bus=21),
-            ChargingStationGroup(name="cs3", kind="home", bus=27),
-            ChargingStationGroup(name="cs4", kind="home", bus=35),
-            ChargingStationGroup(name="cs5", kind="home", bus=46),
-            ChargingStationGroup(name="cs6", kind="home", bus=50),
-            ChargingStationGroup(name="cs7", kind="home", bus=65),
-            ChargingStationGroup(name="cs8", kind="office", bus=61),
-        )
-    else:
-        raise SetupError(f"no default setup for feeder {name!r}: use ieee33 or ieee69")
-    return DsoSetup(feeder=name, pv_units=pv, dg_units=dg, stations=cs)
-
-
-def _diesel(bus: int) -> DgUnit:
-    return DgUnit(
-        bus=bus,
-        p_min_kw=0.0,
-        p_max_kw=500.0,
-        s_max_kva=625.0,
-        min_power_factor=0.8,
-        cost_p_gbp_per_kwh=0.25,
-        cost_q_gbp_per_kvarh=0.01,
-        name="diesel",
-    )
-
+__all__ = [  # the device names are re-exported from dso_node.devices for existing importers
+    "RELAXATION_GAP_TOL_PU",
+    "STATION_KINDS",
+    "ChargingStationGroup",
+    "DgUnit",
+    "DistFlowModel",
+    "DistFlowSolveError",
+    "DsoSetup",
+    "GridSettings",
+    "PvUnit",
+    "SetupError",
+    "TickData",
+    "TickResult",
+    "default_setup",
+]
 
 # ----------------------------------------------------------------------------- results
 
@@ -379,6 +124,13 @@ class TickResult:
     sending-end flows. ``cost_gbp_per_h`` is eq. dso obj (DG + substation purchase);
     ``objective_gbp_per_h`` adds slack penalties and the loss tie-break (what the LMPs are the
     derivatives of).
+
+    Exactness (see the module's "Exactness re-solve"): ``relaxation_gap_pu`` is the gap of the
+    returned solution, ``relaxation_exact`` whether it is ≤ ``GridSettings.relaxation_gap_tol_pu``;
+    ``exactness_resolves`` counts the re-solves the tick took (0: the first solve was exact),
+    ``relaxation_gap_first_pu`` is the first solve's gap and ``loss_surcharge_gbp_per_kwh`` the
+    surcharge w on losses in the returned solve's objective (0 without a re-solve).
+    ``iterations`` and ``solve_time_ms`` cover all solves of the tick.
     """
 
     bus: np.ndarray
@@ -412,6 +164,10 @@ class TickResult:
     cost_gbp_per_h: float
     objective_gbp_per_h: float
     iterations: int
+    relaxation_exact: bool = True
+    exactness_resolves: int = 0
+    relaxation_gap_first_pu: float = 0.0
+    loss_surcharge_gbp_per_kwh: float = 0.0
 
 
 class DistFlowSolveError(RuntimeError):
@@ -422,7 +178,9 @@ class DistFlowSolveError(RuntimeError):
 
 
 @dataclass(frozen=True, eq=False)
-class _TickData:
+class TickData:
+    """One tick's inputs, checked, in p.u. (and as given, for the read-out)."""
+
     load_p_pu: np.ndarray  # demand per bus (load + EV charging), p.u.
     load_q_pu: np.ndarray  # reactive demand per bus (load − EV injection), p.u.
     pv_avail_pu: np.ndarray
@@ -488,10 +246,10 @@ class DistFlowModel:
         self.dg_units = tuple(dg_units)
         self.settings = settings or GridSettings()
         self.pv_bus_idx = np.array(
-            [_bus(feeder, u.bus, "PV unit bus") for u in self.pv_units], dtype=int
+            [device_bus_index(feeder, u.bus, "PV unit bus") for u in self.pv_units], dtype=int
         )
         self.dg_bus_idx = np.array(
-            [_bus(feeder, u.bus, "DG bus") for u in self.dg_units], dtype=int
+            [device_bus_index(feeder, u.bus, "DG bus") for u in self.dg_units], dtype=int
         )
         self.tol = float(tol)
         self.refinement_steps = int(refinement_steps)
@@ -667,7 +425,7 @@ class DistFlowModel:
         price_gbp_per_kwh: float = 0.0,
         ev_p_kw: Any = None,
         ev_q_kvar: Any = None,
-    ) -> _TickData:
+    ) -> TickData:
         """Validate one tick's data (shapes, finiteness) and convert it to p.u."""
         f = self.feeder
         lp = f.check_bus_array(load_p_kw, "load_p_kw")
@@ -690,7 +448,7 @@ class DistFlowModel:
                 "price λ^T of this tick in GBP/kWh"
             )
         sb = f.base_kva
-        return _TickData(
+        return TickData(
             load_p_pu=(lp + ep) / sb,
             load_q_pu=(lq - eq) / sb,
             pv_avail_pu=pv / sb,
@@ -702,7 +460,7 @@ class DistFlowModel:
             pv_avail_kw=pv,
         )
 
-    def _b_q(self, d: _TickData) -> tuple[np.ndarray, np.ndarray]:
+    def _b_q(self, d: TickData) -> tuple[np.ndarray, np.ndarray]:
         n, k = self.feeder.n_bus, len(self.pv_units)
         b = self.b0.copy()
         b[self.row_pbal : self.row_pbal + n] = d.load_p_pu
@@ -713,6 +471,12 @@ class DistFlowModel:
         q[self.layout.pg] = d.price_gbp_per_kwh * sb
         q[self.layout.qg] = d.price_gbp_per_kwh * self.settings.epsilon_gd * sb
         return b, q
+
+    def loss_surcharge_q(self, surcharge_gbp_per_kwh: float) -> np.ndarray:
+        """Objective coefficients (GBP/h per p.u.) that a loss surcharge w adds to the l columns:
+        S_base w (r + ε^gd x), i.e. w per kWh lost and ε^gd w per kvarh of reactive losses."""
+        f = self.feeder
+        return surcharge_gbp_per_kwh * f.base_kva * (f.r_pu + self.settings.epsilon_gd * f.x_pu)
 
     def solve_tick(
         self,
@@ -725,17 +489,61 @@ class DistFlowModel:
     ) -> TickResult:
         """Solve one tick. Loads in kW/kvar per bus (demand +), PV availability per unit (kW),
         substation price λ^T (GBP/kWh), EV P per bus (kW, + = charging) and Q (kvar, + = into
-        the grid). ``solve_time_ms`` covers the data update, the solve and the read-out."""
+        the grid). A tick whose relaxation gap exceeds ``settings.relaxation_gap_tol_pu`` is
+        solved again with its losses surcharged until it is exact (module docstring, "Exactness
+        re-solve"). ``solve_time_ms`` covers the data update, all solves and the read-out."""
         t0 = time.perf_counter()
         d = self.tick_data(
             load_p_kw, load_q_kvar, pv_avail_kw, price_gbp_per_kwh, ev_p_kw, ev_q_kvar
         )
         b, q = self._b_q(d)
+        res = self._solve(d, b, q)
+        s = self.settings
+        if res.relaxation_gap_pu > s.relaxation_gap_tol_pu and s.max_exactness_resolves > 0:
+            res = self._resolve_exact(d, b, q, res)
+        ms = (time.perf_counter() - t0) * 1000.0
+        return dataclasses.replace(res, solve_time_ms=ms)
+
+    def _resolve_exact(
+        self, d: TickData, b: np.ndarray, q: np.ndarray, first: TickResult
+    ) -> TickResult:
+        """Re-solve an inexact tick with the loss surcharge w = 2^k max(|λ^T|, tb), k = 1, 2, …
+        until its gap is within the tolerance (or ``max_exactness_resolves`` is spent)."""
+        s, L = self.settings, self.layout
+        base = max(abs(d.price_gbp_per_kwh), s.loss_tiebreak_gbp_per_kwh)
+        res, w, k, iterations = first, 0.0, 0, first.iterations
+        while k < s.max_exactness_resolves and res.relaxation_gap_pu > s.relaxation_gap_tol_pu:
+            k += 1
+            w = 2.0**k * base
+            qk = q.copy()
+            qk[L.l] += self.loss_surcharge_q(w)
+            res = self._solve(d, b, qk)
+            iterations += res.iterations
+        return dataclasses.replace(
+            res,
+            relaxation_exact=res.relaxation_gap_pu <= s.relaxation_gap_tol_pu,
+            exactness_resolves=k,
+            relaxation_gap_first_pu=first.relaxation_gap_pu,
+            loss_surcharge_gbp_per_kwh=w,
+            iterations=iterations,
+        )
+
+    def _solve(self, d: TickData, b: np.ndarray, q: np.ndarray) -> TickResult:
+        """One Clarabel solve with data (b, q): update the built solver, solve, read out.
+
+        An updated solver keeps the scaling it computed for the data it was built with; on rare
+        ticks that scaling fails the new data (seen once in the 2016 sweep: a NumericalError on a
+        re-solve that a solver built for that tick's data solves in 18 iterations). A failed
+        solve of an updated solver is therefore repeated once with a solver built afresh."""
+        sol = None
         if self._solver is not None and self._solver.is_data_update_allowed():
             self._solver.update(q=q, b=b)
-        else:
+            sol = self._solver.solve()
+            if str(sol.status) not in ("Solved", "AlmostSolved"):
+                sol = None
+        if sol is None:
             self._solver = clarabel.DefaultSolver(self.P, q, self.A, b, self.cones, self._settings)
-        sol = self._solver.solve()
+            sol = self._solver.solve()
         status = str(sol.status)
         if status not in ("Solved", "AlmostSolved"):
             self._solver = None
@@ -750,13 +558,11 @@ class DistFlowModel:
         n = self.feeder.n_bus
         lam_p = -z[self.row_pbal : self.row_pbal + n] / self.feeder.base_kva
         lam_q = -z[self.row_qbal : self.row_qbal + n] / self.feeder.base_kva
-        res = self._result(d, x, lam_p, lam_q, status, obj, int(sol.iterations))
-        ms = (time.perf_counter() - t0) * 1000.0
-        return dataclasses.replace(res, solve_time_ms=ms)
+        return self.read_out(d, x, lam_p, lam_q, status, obj, int(sol.iterations))
 
-    def _result(
+    def read_out(
         self,
-        d: _TickData,
+        d: TickData,
         x: np.ndarray,
         lam_p: np.ndarray,
         lam_q: np.ndarray,
@@ -764,7 +570,8 @@ class DistFlowModel:
         objective: float,
         iterations: int,
     ) -> TickResult:
-        """Read a primal solution (in this model's layout) and LMPs into a TickResult."""
+        """Read a primal solution (in this model's layout) and LMPs into a TickResult (also
+        used by the cvxpy reference in the tests, so both are read out the same way)."""
         f, s, L = self.feeder, self.settings, self.layout
         sb = f.base_kva
         P, Q, lsq, nu = x[L.P], x[L.Q], x[L.l], x[L.v]
@@ -782,6 +589,7 @@ class DistFlowModel:
         n_v = int(np.sum(v_viol > s.voltage_tol_pu))
         n_a = int(np.sum(a_viol > s.ampacity_tol_pct))
         gap = lsq * nu[f.branch_from] - P**2 - Q**2
+        gap_max = float(gap.max()) if len(gap) else 0.0
         price = d.price_gbp_per_kwh
         cost = float(
             sum(u.cost_p_gbp_per_kwh * pdg[j] * sb for j, u in enumerate(self.dg_units))
@@ -809,7 +617,7 @@ class DistFlowModel:
             pv_p_kw=ppv * sb,
             pv_q_kvar=qpv * sb,
             pv_curtailment_kw=np.clip(d.pv_avail_kw - ppv * sb, 0.0, None),
-            relaxation_gap_pu=float(gap.max()) if len(gap) else 0.0,
+            relaxation_gap_pu=gap_max,
             feasible=(n_v == 0 and n_a == 0),
             n_voltage_violations=n_v,
             n_ampacity_violations=n_a,
@@ -820,122 +628,6 @@ class DistFlowModel:
             cost_gbp_per_h=cost,
             objective_gbp_per_h=objective,
             iterations=iterations,
+            relaxation_exact=gap_max <= s.relaxation_gap_tol_pu,
+            relaxation_gap_first_pu=gap_max,
         )
-
-
-# ----------------------------------------------------------------------------- cvxpy reference
-
-
-def build_cvxpy_problem(model: DistFlowModel, data: _TickData) -> tuple[Any, dict[str, Any]]:
-    """The same OPF as :class:`DistFlowModel` written directly in cvxpy (the reference).
-
-    Returns the problem and a dict of its variables and the balance constraints (``pbal``,
-    ``qbal``, lists over buses).
-    """
-    import cvxpy as cp
-
-    f, s = model.feeder, model.settings
-    n, m = f.n_bus, f.n_branch
-    sb = f.base_kva
-    r, x = f.r_pu, f.x_pu
-    pg, qg = cp.Variable(), cp.Variable()
-    P, Q, lsq, nu = cp.Variable(m), cp.Variable(m), cp.Variable(m), cp.Variable(n)
-    g, k = len(model.dg_units), len(model.pv_units)
-    pdg, qdg = cp.Variable(g), cp.Variable(g)
-    ppv, qpv = cp.Variable(k), cp.Variable(k)
-    sv, sa = cp.Variable(n, nonneg=True), cp.Variable(m, nonneg=True)
-    cons: list[Any] = []
-    pbal, qbal = [], []
-    for i in range(n):
-        out_j = np.flatnonzero(f.branch_from == i)
-        in_j = np.flatnonzero(f.branch_to == i)
-        p_sup: Any = 0.0
-        q_sup: Any = 0.0
-        if i == f.root:
-            p_sup, q_sup = pg, qg
-        for j in np.flatnonzero(model.dg_bus_idx == i):
-            p_sup, q_sup = p_sup + pdg[j], q_sup + qdg[j]
-        for j in np.flatnonzero(model.pv_bus_idx == i):
-            p_sup, q_sup = p_sup + ppv[j], q_sup + qpv[j]
-        for j in in_j:
-            p_sup = p_sup + P[j] - r[j] * lsq[j]
-            q_sup = q_sup + Q[j] - x[j] * lsq[j]
-        for j in out_j:
-            p_sup, q_sup = p_sup - P[j], q_sup - Q[j]
-        pbal.append(p_sup == data.load_p_pu[i])
-        qbal.append(q_sup == data.load_q_pu[i])
-    cons += pbal + qbal
-    fr, to = f.branch_from, f.branch_to
-    cons.append(
-        nu[to]
-        == nu[fr] - 2 * (cp.multiply(r, P) + cp.multiply(x, Q)) + cp.multiply(r**2 + x**2, lsq)
-    )
-    cons.append(nu[f.root] == s.v_root_pu**2)
-    for j in range(m):
-        cons.append(cp.SOC(lsq[j] + nu[fr[j]], cp.hstack([2 * P[j], 2 * Q[j], lsq[j] - nu[fr[j]]])))
-    cons += [nu <= s.v_max_pu**2 + sv, nu >= s.v_min_pu**2 - sv]
-    lmax = f.ampacity_pu**2
-    cons.append(lsq <= cp.multiply(lmax, 1 + sa))
-    dg_cost: Any = 0.0
-    for j, u in enumerate(model.dg_units):
-        cons += [pdg[j] >= u.p_min_kw / sb, pdg[j] <= u.p_max_kw / sb]
-        cons.append(cp.norm(cp.hstack([pdg[j], qdg[j]])) <= u.s_max_kva / sb)
-        cons.append(cp.abs(qdg[j]) <= u.tan_phi * pdg[j])
-        dg_cost = dg_cost + sb * (
-            u.cost_p_gbp_per_kwh * pdg[j] + u.cost_q_gbp_per_kvarh * cp.abs(qdg[j])
-        )
-    for j, u in enumerate(model.pv_units):
-        cons += [ppv[j] >= 0, ppv[j] <= data.pv_avail_pu[j]]
-        cons.append(cp.norm(cp.hstack([ppv[j], qpv[j]])) <= u.inverter_kva / sb)
-    price = data.price_gbp_per_kwh
-    obj = (
-        dg_cost
-        + price * sb * (pg + s.epsilon_gd * qg)
-        + s.voltage_slack_cost_gbp_per_h * cp.sum(sv)
-        + s.ampacity_slack_cost_gbp_per_h * cp.sum(sa)
-        + s.loss_tiebreak_gbp_per_kwh * sb * (r @ lsq)
-    )
-    prob = cp.Problem(cp.Minimize(obj), cons)
-    handles = dict(
-        pg=pg, qg=qg, P=P, Q=Q, l=lsq, v=nu, pdg=pdg, qdg=qdg, ppv=ppv, qpv=qpv,
-        sv=sv, sa=sa, pbal=pbal, qbal=qbal,
-    )  # fmt: skip
-    return prob, handles
-
-
-def solve_cvxpy_tick(
-    model: DistFlowModel,
-    load_p_kw: Any,
-    load_q_kvar: Any,
-    pv_avail_kw: Any = None,
-    price_gbp_per_kwh: float = 0.0,
-    ev_p_kw: Any = None,
-    ev_q_kvar: Any = None,
-) -> TickResult:
-    """Build the cvxpy problem for this tick from scratch, solve it with Clarabel, read it out.
-
-    This is the reference for the fast path and the "rebuild every tick" baseline of the
-    benchmark. ``solve_time_ms`` covers the build, the canonicalisation and the solve.
-    """
-    import cvxpy as cp
-
-    t0 = time.perf_counter()
-    d = model.tick_data(load_p_kw, load_q_kvar, pv_avail_kw, price_gbp_per_kwh, ev_p_kw, ev_q_kvar)
-    prob, h = build_cvxpy_problem(model, d)
-    tol = model.tol
-    prob.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
-    if prob.status not in ("optimal", "optimal_inaccurate"):
-        raise DistFlowSolveError(f"cvxpy/Clarabel status {prob.status} on {model.feeder.name}")
-    L = model.layout
-    x = np.zeros(L.size)
-    x[L.pg], x[L.qg] = h["pg"].value, h["qg"].value
-    for name in ("P", "Q", "l", "v", "pdg", "qdg", "ppv", "qpv", "sv", "sa"):
-        x[getattr(L, name)] = np.atleast_1d(h[name].value)
-    x[L.tdg] = np.abs(x[L.qdg])
-    sb = model.feeder.base_kva
-    # cvxpy's equality duals y enter its Lagrangian as obj + y·(lhs − rhs), so ∂obj*/∂rhs = −y;
-    # the balance's right-hand side is the demand, so the LMP is −y / S_base (checked in tests).
-    lam_p = -np.array([c.dual_value for c in h["pbal"]], dtype=float) / sb
-    lam_q = -np.array([c.dual_value for c in h["qbal"]], dtype=float) / sb
-    res = model._result(d, x, lam_p, lam_q, str(prob.status), float(prob.value), 0)
-    return dataclasses.replace(res, solve_time_ms=(time.perf_counter() - t0) * 1000.0)

@@ -26,10 +26,10 @@ from dso_node.day import (
     DsoDay,
     PriceError,
     substation_prices,
-    tick_time,
     tso_price_gbp_per_kwh,
 )
 from dso_node.distflow import TickResult
+from tsodso_core.clock import TICK_S, tick_time
 from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
@@ -131,7 +131,7 @@ class DsoNode(Node):
         prices = self.prices if self.prices is not None else self._tso_prices(executor)
         n = self.model.n_ticks
         start_wall = time.monotonic()
-        tick_wall_s = 900.0 / self.p["real_time_factor"]
+        tick_wall_s = TICK_S / self.p["real_time_factor"]
         for tick in range(n):
             self._publish_clock(tick)
             ev_p, ev_q, missing = self._collect_dispatch(tick, executor)

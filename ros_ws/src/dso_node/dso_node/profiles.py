@@ -2,9 +2,10 @@
 
 Source: the ``simbench`` package ships its profile tables as CSV files in
 ``simbench/networks/1-complete_data-mixed-all-<scenario>-sw/`` (``LoadProfile.csv``,
-``RESProfile.csv``): 35,136 quarter-hours of 2016 (366 days × 96). Scenario 0 is SimBench's
-status-quo scenario (1 and 2 are its future scenarios). The paper used Ausgrid data; we use
-SimBench because it is maintained, installable and open.
+``RESProfile.csv``): 35,136 quarter-hours of 2016 (366 days × 96), read by
+``tsodso_core.simbench`` (the reader and day convention the TSO case uses too). Scenario 0 is
+SimBench's status-quo scenario (1 and 2 are its future scenarios). The paper used Ausgrid data; we
+use SimBench because it is maintained, installable and open.
 
 Mapping and scaling (documented defaults, each overridable):
 
@@ -23,20 +24,20 @@ Mapping and scaling (documented defaults, each overridable):
 from __future__ import annotations
 
 import datetime as dt
-import importlib.util
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from tsodso_core import simbench
+from tsodso_core.clock import TICK_S, TICKS_PER_DAY
+
 from .feeder import Feeder, FeederError
 
-YEAR = 2016
-TICKS_PER_DAY = 96
-TICK_S = 900
-N_QUARTER_HOURS = 35_136
+YEAR = simbench.YEAR
+N_QUARTER_HOURS = simbench.N_QUARTER_HOURS
 
 RESIDENTIAL_TYPES: tuple[str, ...] = ("H0-A", "H0-B", "H0-C")
 COMMERCIAL_TYPE = "G0-A"
@@ -58,69 +59,44 @@ class _PvLike(Protocol):
 _TABLES: dict[tuple[str, int], dict[str, np.ndarray]] = {}
 
 
+def _simbench(fn: Any, *args: Any) -> Any:
+    """Call a ``tsodso_core.simbench`` reader; its SimbenchError becomes a ProfileError."""
+    try:
+        return fn(*args)
+    except simbench.SimbenchError as exc:
+        raise ProfileError(str(exc)) from None
+
+
 def simbench_profile_dir(scenario: int = 0) -> Path:
     """Folder of the SimBench profile CSVs of ``scenario`` (0, 1 or 2) inside the package."""
-    if scenario not in (0, 1, 2):
-        raise ProfileError(f"SimBench scenario {scenario!r} does not exist: use 0, 1 or 2")
-    spec = importlib.util.find_spec("simbench")
-    if spec is None or not spec.submodule_search_locations:
-        raise ProfileError("the simbench package is not installed: pip install simbench")
-    for loc in spec.submodule_search_locations:
-        p = Path(loc) / "networks" / f"1-complete_data-mixed-all-{scenario}-sw"
-        if (p / "LoadProfile.csv").exists():
-            return p
-    raise ProfileError(
-        f"SimBench profile CSVs for scenario {scenario} not found: reinstall simbench"
-    )
+    return _simbench(simbench.dataset_dir, _simbench(simbench.complete_dataset, scenario))
 
 
 def _table(kind: Literal["load", "res"], scenario: int) -> dict[str, np.ndarray]:
-    """Profile columns by name, read once per (kind, scenario) and cached for the process."""
+    """Every profile column of ``kind`` by name (read-only), read once per (kind, scenario)."""
     key = (kind, scenario)
     if key not in _TABLES:
-        import pandas as pd
-
-        folder = simbench_profile_dir(scenario)
-        if kind == "load":
-            df = pd.read_csv(
-                folder / "LoadProfile.csv", sep=";", usecols=lambda c: c.endswith("_pload")
-            )
-            cols = {c[: -len("_pload")]: df[c].to_numpy(dtype=float) for c in df.columns}
-        else:
-            df = pd.read_csv(folder / "RESProfile.csv", sep=";")
-            cols = {c: df[c].to_numpy(dtype=float) for c in df.columns if c != "time"}
-        if len(df) != N_QUARTER_HOURS:
-            raise ProfileError(
-                f"SimBench {kind} profiles have {len(df)} rows, expected {N_QUARTER_HOURS} "
-                "(2016 in 15-minute steps): reinstall simbench"
-            )
-        _TABLES[key] = cols
+        dataset = _simbench(simbench.complete_dataset, scenario)
+        names = _simbench(simbench.profile_names, dataset, kind)
+        _TABLES[key] = _simbench(simbench.columns, dataset, kind, names)
     return _TABLES[key]
 
 
 def load_profile_names(scenario: int = 0) -> tuple[str, ...]:
     """Names of SimBench load profiles (e.g. ``H0-A``, ``G0-A``)."""
-    return tuple(sorted(_table("load", scenario)))
+    dataset = _simbench(simbench.complete_dataset, scenario)
+    return _simbench(simbench.profile_names, dataset, "load")
 
 
 def pv_profile_names(scenario: int = 0) -> tuple[str, ...]:
     """Names of SimBench PV profiles (``PV1`` … ``PV8``)."""
-    return tuple(sorted(n for n in _table("res", scenario) if n.startswith("PV")))
+    dataset = _simbench(simbench.complete_dataset, scenario)
+    return tuple(n for n in _simbench(simbench.profile_names, dataset, "res") if n.startswith("PV"))
 
 
 def _check_day(day: dt.date) -> dt.date:
-    if isinstance(day, dt.datetime):
-        day = day.date()
-    if not isinstance(day, dt.date):
-        raise ProfileError(
-            f"day {day!r} is not a datetime.date: pass e.g. datetime.date(2016, 3, 1)"
-        )
-    if day.year != YEAR:
-        raise ProfileError(
-            f"day {day.isoformat()} is outside the SimBench profile year {YEAR}: "
-            f"use a date between {YEAR}-01-01 and {YEAR}-12-31"
-        )
-    return day
+    """``day`` as a date of 2016 (the day convention of ``tsodso_core.simbench``)."""
+    return _simbench(simbench.check_day, day)
 
 
 def split_of(day: dt.date) -> Literal["train", "test"]:
@@ -134,7 +110,7 @@ def days_of_split(split: Literal["train", "test"]) -> list[dt.date]:
     if split not in ("train", "test"):
         raise ProfileError(f"split {split!r} is unknown: use 'train' or 'test'")
     start = dt.date(YEAR, 1, 1)
-    days = [start + dt.timedelta(days=k) for k in range(366)]
+    days = [start + dt.timedelta(days=k) for k in range(simbench.DAYS)]
     return [d for d in days if split_of(d) == split]
 
 
@@ -203,15 +179,13 @@ def day_profiles(
                 f"load profile {t!r} (bus {b}) is not a SimBench load profile: use one of "
                 f"{', '.join(sorted(n for n in loads if n[:1] in 'HGL'))}"
             )
-    rows = slice(
-        (day.timetuple().tm_yday - 1) * TICKS_PER_DAY, day.timetuple().tm_yday * TICKS_PER_DAY
-    )
+    dataset = _simbench(simbench.complete_dataset, scenario)
     shape = np.zeros((TICKS_PER_DAY, feeder.n_bus))
     p = shape.copy()
     q = shape.copy()
     for b, t in types.items():
         i = feeder.bus_index(b)
-        prof = loads[t][rows]
+        prof = simbench.day_values(dataset, "load", t, day)  # cached by _table
         p[:, i] = load_scale * feeder.load_p_kw[i] * prof
         q[:, i] = load_scale * feeder.load_q_kvar[i] * prof
     res = _table("res", scenario)
@@ -226,7 +200,8 @@ def day_profiles(
                 f"PV profile {unit.profile!r} is not a SimBench PV profile: use one of "
                 f"{', '.join(pv_profile_names(scenario))}"
             )
-        pv[:, k] = np.clip(res[unit.profile][rows], 0.0, None) * float(unit.installed_kw)
+        avail = simbench.day_values(dataset, "res", unit.profile, day)
+        pv[:, k] = np.clip(avail, 0.0, None) * float(unit.installed_kw)
     return DayProfiles(
         day=day,
         split=split_of(day),

@@ -1,7 +1,7 @@
 """Stage-2 EV dispatch: action mapping, energy transition and reward (paper Sec. III.B).
 
-Everything is vectorised over EVs (numpy arrays of shape (n,)); ``map_actions_reference`` is a
-per-EV loop of the same rules that the tests use to check the vectorised path.
+Everything is vectorised over EVs (numpy arrays of shape (n,)); ``tests/ev/reference.py`` holds
+a per-EV loop of the same rules that the tests use to check the vectorised path.
 
 Action mapping (eq. action), per connected EV with energy E at the start of the tick:
 
@@ -33,12 +33,12 @@ Disconnected EVs: P = Q = R = 0.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .fleet import TICK_H, DayPlan, EvLimits
+from tsodso_core.clock import TICK_H
+from tsodso_core.fleet import DayPlan, EvLimits
 
 ACTION_DIM = 3  # [a_fr, a_p, a_q] (eq. action)
 ACTION_LOW = np.array([0.0, -1.0, -1.0])
@@ -164,57 +164,6 @@ def map_actions(
         fr_scheduled_kw=r_used,
         p_must_kw=np.where(conn, np.maximum(p_dep, 0.0), 0.0),
         connected=conn,
-    )
-
-
-def map_actions_reference(
-    actions: np.ndarray,
-    energy_kwh: np.ndarray,
-    fr_scheduled_kw: np.ndarray,
-    connected: np.ndarray,
-    ticks_to_departure: np.ndarray,
-    departure_target_kwh: np.ndarray,
-    limits: EvLimits,
-    period_h: float = TICK_H,
-) -> Dispatch:
-    """The same mapping as ``map_actions``, one EV at a time in plain Python (test reference)."""
-    n = limits.n
-    out = {k: np.zeros(n) for k in ("p", "q", "r", "rs", "must")}
-    for i in range(n):
-        a_fr, a_p, a_q = (float(v) for v in actions[i])
-        if math.isnan(a_fr) or math.isnan(a_p) or math.isnan(a_q):
-            raise ActionError(f"action of EV {i} contains NaN")
-        a_fr = min(max(a_fr, 0.0), 1.0)
-        a_p = min(max(a_p, -1.0), 1.0)
-        a_q = min(max(a_q, -1.0), 1.0)
-        if not connected[i]:
-            continue
-        pmax, smax = float(limits.p_max_kw[i]), float(limits.s_max_kva[i])
-        eta, e = float(limits.efficiency[i]), float(energy_kwh[i])
-        emin, emax = float(limits.e_min_kwh[i]), float(limits.e_max_kwh[i])
-        ceil = max(min(pmax, (emax - e) / (eta * period_h)), 0.0)
-        floor = min(max(-pmax, (emin - e) * eta / period_h), 0.0)
-        k, target = float(ticks_to_departure[i]), float(departure_target_kwh[i])
-        gap = target - (k - 1.0) * pmax * eta * period_h - e
-        dep = min(gap / (eta * period_h) if gap > 0.0 else gap * eta / period_h, ceil)
-        rs = float(fr_scheduled_kw[i])
-        r = min(a_fr * rs, ceil - floor)
-        p_raw = a_p * pmax if a_p >= 0.0 else a_p * (pmax - r)
-        p_raw = min(max(p_raw, r - pmax), pmax)
-        p = min(max(p_raw, max(r + floor, dep)), ceil)
-        q = a_q * math.sqrt(max(smax * smax - p * p, 0.0))
-        for key, val in (("p", p), ("q", q), ("r", r), ("rs", rs), ("must", max(dep, 0.0))):
-            out[key][i] = val
-    p = out["p"]
-    return Dispatch(
-        p_kw=p,
-        p_charge_kw=np.maximum(p, 0.0),
-        p_discharge_kw=np.minimum(p, 0.0),
-        q_kvar=out["q"],
-        fr_kw=out["r"],
-        fr_scheduled_kw=out["rs"],
-        p_must_kw=out["must"],
-        connected=np.asarray(connected, dtype=bool).copy(),
     )
 
 

@@ -1,6 +1,8 @@
 """One EV host: the EVs of some charging-station groups, acting with one live policy per tick.
 
-Pure (no rclpy). The semantics are those of :class:`ev_agents.env.VectorEnvCore`, so a policy
+Pure (no rclpy). It calls the same fleet draw (``tsodso_core.fleet.fleet_from_scenario``),
+observation builder (``ev_agents.observation.observe``), action mapping and reward
+(``ev_agents.dispatch``) as the environment (``tsodso_env.env.VectorEnvCore``), so a policy
 trained offline behaves the same in the live graph: at tick t an EV observes the P/Q-LMPs of its
 bus settled at tick t−1 (at tick 0: a base solve of tick 0 without EVs), λ^FR and R̃ of tick t
 (eq. observation); its reward uses the LMPs settled at tick t (eq. reward dso).
@@ -9,10 +11,7 @@ bus settled at tick t−1 (at tick 0: a base solve of tick 0 without EVs), λ^FR
 from __future__ import annotations
 
 import datetime as dt
-import fcntl
 import hashlib
-import json
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,18 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from dso_node.day import DsoDay, substation_prices, tick_time
+from dso_node.day import DsoDay, substation_prices
+from ev_agents.checkpoint import PolicyFileError, load_policy, policy_sha256
 from ev_agents.dispatch import TARGET_TOL_KWH, Dispatch, FleetDay, RewardBreakdown, reward
-from ev_agents.fleet import TICK_H
-from ev_agents.policy import (
-    OBS_LAYOUT,
-    PolicyFileError,
-    build_observations,
-    load_policy,
-    make_rule_policy,
-    policy_sha256,
-)
-from ev_agents.scenario_fleet import fleet_from_scenario
+from ev_agents.observation import OBS_LAYOUT, observe
+from ev_agents.rules import make_rule_policy
+from tsodso_core.clock import TICK_H, tick_time
+from tsodso_core.fleet import fleet_from_scenario
 
 RULE_PREFIX = "rule:"
 EV_COLUMNS = (
@@ -192,14 +186,15 @@ class EvHost:
         self._lmp_q = np.asarray(q_lmp_by_bus, dtype=float)[self._bus_index]
 
     def observations(self) -> np.ndarray:
-        """o_t of every EV (policy.OBS_LAYOUT), shape (n, obs_dim)."""
-        t = self.tick
-        feats: dict[str, Any] = self.fleet_day.features()
-        feats["fr_price_gbp_per_kw_h"] = float(self.schedule.fr_price_gbp_per_kw_h[t])
-        feats["fr_scheduled_kw"] = self.schedule.fr_scheduled_kw[t] * feats["connected"]
-        feats["lmp_p_gbp_per_kwh"] = self._lmp_p
-        feats["lmp_q_gbp_per_kvarh"] = self._lmp_q
-        return build_observations(feats, self.n, OBS_LAYOUT)
+        """o_t of every EV (observation.OBS_LAYOUT), shape (n, obs_dim)."""
+        return observe(
+            self.fleet_day,
+            self.schedule.fr_price_gbp_per_kw_h,
+            self.schedule.fr_scheduled_kw,
+            self._lmp_p,
+            self._lmp_q,
+            self.n_ticks,
+        )
 
     def act(self, policy: Any, generator: Any = None) -> Dispatch:
         """Map the live policy's actions for the current tick; kept until :meth:`settle`."""
@@ -315,32 +310,3 @@ class EvHost:
         fd.energy_at_departure_kwh = np.array(
             [np.nan if x is None else x for x in state["energy_at_departure_kwh"]], dtype=float
         )
-
-
-def save_state(path: Path, state: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(state))
-    os.replace(tmp, path)
-
-
-def append_rows(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    """Append CSV rows from several processes safely (an exclusive lock around each batch).
-
-    The header is written once, by whichever process finds the file empty.
-    """
-
-    def fmt(v: Any) -> str:
-        if isinstance(v, float | np.floating):
-            return repr(float(v))
-        return str(v)
-
-    text = "".join(",".join(fmt(v) for v in row) + "\n" for row in rows)
-    with path.open("a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            if f.tell() == 0 and path.stat().st_size == 0:
-                f.write(",".join(columns) + "\n")
-            f.write(text)
-            f.flush()
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)

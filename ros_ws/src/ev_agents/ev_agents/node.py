@@ -21,17 +21,18 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
-from dso_node.day import tick_time, tso_price_gbp_per_kwh
+from dso_node.day import tso_price_gbp_per_kwh
 from ev_agents.host import (
     EV_COLUMNS,
     EvHost,
     HostSchedule,
     PolicyRefusedError,
-    append_rows,
     load_checked_policy,
-    save_state,
 )
+from ev_agents.network import set_torch_threads
+from tsodso_core.clock import tick_of
 from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters, spin_node
+from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
 from tsodso_msgs.srv import LoadPolicy
@@ -60,6 +61,12 @@ PARAMETERS = {
         "policies",
         "the only folder policy checkpoints may be loaded from",
     ),
+    "torch_threads": (
+        ParameterType.PARAMETER_INTEGER,
+        0,
+        "torch intra-op threads for the policy (0 = $TSODSO_TORCH_THREADS or 1, best on small "
+        "machines)",
+    ),
 }
 
 
@@ -74,6 +81,7 @@ class EvHostNode(Node):
         ev_ids = [e.strip() for e in p["ev_ids"].split(",") if e.strip()]
         self.host = EvHost(self.scenario, stations, self.get_name(), ev_ids)
         self.policy_dir = Path(p["policy_dir"])
+        set_torch_threads(int(p["torch_threads"]))
         self.policy, self.policy_sha = load_checked_policy(p["policy_path"], self.policy_dir)
         self.policy_spec = p["policy_path"]
         self.pending_policy: tuple[object, str, str] | None = None
@@ -83,6 +91,7 @@ class EvHostNode(Node):
         if self.run_dir is not None:
             (self.run_dir / "hosts").mkdir(parents=True, exist_ok=True)
             self.state_path = self.run_dir / "hosts" / f"{self.get_name()}.json"
+            self.ev_csv = CsvAppender(self.run_dir / "ev.csv", EV_COLUMNS)
             if self.state_path.exists():
                 self._resume(json.loads(self.state_path.read_text()))
         self.generator = torch.Generator().manual_seed(int(self.scenario["seed"]))
@@ -155,8 +164,7 @@ class EvHostNode(Node):
 
     # --- the tick ---------------------------------------------------------------------------
     def _tick_of(self, stamp_sec: int) -> int:
-        start = tick_time(self.host.day, 0).timestamp()
-        return round((stamp_sec - start) / 900.0)
+        return tick_of(stamp_sec, self.host.day)
 
     def _on_clock(self, msg: Clock) -> None:
         if not self.ready:
@@ -205,12 +213,10 @@ class EvHostNode(Node):
         tick = self.host.tick
         d, rw, energy = self.host.settle(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
         if self.run_dir is not None:
-            append_rows(
-                self.run_dir / "ev.csv",
-                EV_COLUMNS,
-                self.host.rows(tick, d, rw, energy, self.policy_sha),
+            self.ev_csv.write_rows(self.host.rows(tick, d, rw, energy, self.policy_sha))
+            write_json(
+                self.state_path, {**self.host.state(), "policy_path": self.policy_spec}, indent=None
             )
-            save_state(self.state_path, {**self.host.state(), "policy_path": self.policy_spec})
         if self.deferred is not None and self.deferred[0] == self.host.tick:
             deferred_tick, stamp = self.deferred
             self.deferred = None
@@ -257,7 +263,6 @@ class EvHostNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    torch.set_num_threads(1)
     return spin_node("ev_host", EvHostNode, (ScenarioError, PolicyRefusedError, ValueError), args)
 
 

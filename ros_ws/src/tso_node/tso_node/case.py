@@ -1,26 +1,24 @@
 """The modified 6-bus transmission case of stage 1 (paper Sec. III.A, "modified 6-bus PTN").
 
 The network (buses, reactances, ratings, gencost) is read from ``case6ww.m`` in the installed
-``matpower`` package; demand and renewable shapes are SimBench 2016 15-min profiles read from the
-installed ``simbench`` package. Every modification of the case is a key of the case YAML
-(``config/cases/tso_6bus.yaml``), validated here; nothing is typed in by hand in the code.
+``matpower`` package; demand and renewable shapes are SimBench 2016 15-min profiles of the
+installed ``simbench`` package, read by ``tsodso_core.simbench`` (days of 2016 only). Every
+modification of the case is a key of the case YAML (``config/cases/tso_6bus.yaml``), validated
+here; nothing is typed in by hand in the code.
 """
 
 from __future__ import annotations
 
 import copy
 import datetime as dt
-import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tsodso_core import matpower
-
-PERIODS_PER_DAY = 96
-PERIOD_H = 0.25
+from tsodso_core import matpower, simbench
+from tsodso_core.clock import TICKS_PER_DAY as PERIODS_PER_DAY
 
 
 class CaseError(ValueError):
@@ -169,50 +167,24 @@ def read_matpower_case(name: str) -> dict[str, Any]:
         raise CaseError(f"network.matpower_case: {exc}") from None
 
 
-def _simbench_dir(dataset: str) -> Path:
-    import simbench  # imported lazily: only its data directory is needed
-
-    path = Path(simbench.__file__).resolve().parent / "networks" / dataset
-    if not path.is_dir():
-        raise CaseError(
-            f"simbench.dataset: no folder {dataset!r} in the simbench package ({path.parent}); "
-            "use e.g. 1-complete_data-mixed-all-0-sw"
-        )
-    return path
-
-
-@functools.lru_cache(maxsize=32)
-def _simbench_column(dataset: str, kind: str, column: str) -> np.ndarray:
-    """One full-year (35136 x 15 min, 2016) column of a SimBench profile file."""
-    import pandas as pd
-
-    fname = {"load": "LoadProfile.csv", "res": "RESProfile.csv"}[kind]
-    col = f"{column}_pload" if kind == "load" else column
-    path = _simbench_dir(dataset) / fname
-    header = path.open().readline().strip().split(";")
-    if col not in header:
-        choices = sorted({h.removesuffix("_pload") for h in header[1:] if not h.endswith("qload")})
-        raise CaseError(
-            f"SimBench profile {column!r} is not a column of {fname}; choose one of {choices}"
-        )
-    values = pd.read_csv(path, sep=";", usecols=[col])[col].to_numpy(dtype=float)
-    if values.size != 366 * PERIODS_PER_DAY:
-        raise CaseError(f"{fname}: expected 366 days of 15-min values (2016), got {values.size}")
-    return values
-
-
-def simbench_annual_max(dataset: str, kind: str, column: str) -> float:
-    return float(_simbench_column(dataset, kind, column).max())
-
-
-def simbench_day_profile(dataset: str, kind: str, column: str, day: dt.date) -> np.ndarray:
-    """The 96 values of one day; a date of another year maps to the same month-day of 2016."""
+def _simbench(fn: Any, *args: Any, where: str = "") -> Any:
+    """Call a ``tsodso_core.simbench`` reader; its SimbenchError becomes a CaseError."""
     try:
-        day16 = dt.date(2016, day.month, day.day)
-    except (AttributeError, TypeError) as exc:
-        raise CaseError(f"day must be a datetime.date, got {day!r}") from exc
-    k = (day16 - dt.date(2016, 1, 1)).days
-    return _simbench_column(dataset, kind, column)[k * PERIODS_PER_DAY : (k + 1) * PERIODS_PER_DAY]
+        return fn(*args)
+    except simbench.SimbenchError as exc:
+        raise CaseError(f"{where}{exc}") from None
+
+
+def simbench_annual_max(dataset: str, kind: simbench.Kind, column: str) -> float:
+    """The largest value over 2016 of a SimBench profile (see ``tsodso_core.simbench``)."""
+    return _simbench(simbench.annual_max, dataset, kind, column)
+
+
+def simbench_day_profile(
+    dataset: str, kind: simbench.Kind, column: str, day: dt.date
+) -> np.ndarray:
+    """The 96 values of one day of 2016 (the day convention of ``tsodso_core.simbench``)."""
+    return _simbench(simbench.day_values, dataset, kind, column, day)
 
 
 # ----------------------------------------------------------------------------- loading
@@ -424,16 +396,16 @@ def load_tso_case(
         )
 
     dataset = cfg["simbench"]["dataset"]
-    _simbench_dir(dataset)
+    _simbench(simbench.dataset_dir, dataset, where="simbench.dataset: ")
     renewables = []
     for k, rdata in enumerate(cfg["renewables"]):
         r = _check_mapping(f"renewables[{k}]", rdata, _RES_KEYS)
         check_bus(f"renewables[{k}].bus", r["bus"])
         if r["capacity_mw"] < 0:
             raise CaseError(f"renewables[{k}].capacity_mw must be >= 0")
-        _simbench_column(dataset, "res", r["simbench_profile"])
+        _simbench(simbench.column, dataset, "res", r["simbench_profile"])
         renewables.append(Renewable(**r))
-    _simbench_column(dataset, "load", dem["simbench_profile"])
+    _simbench(simbench.column, dataset, "load", dem["simbench_profile"])
 
     eva = cfg["ev_aggregator"]
     check_bus("ev_aggregator.bus", eva["bus"])

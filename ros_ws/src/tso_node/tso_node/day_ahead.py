@@ -14,45 +14,60 @@ from typing import Any
 
 import numpy as np
 
-from tso_node.case import TsoCase, load_tso_case
-from tso_node.fcuc import DayAheadResult, solve_day_ahead
+from tso_node.fcuc import DayAheadResult
+from tso_node.schedules import DayAheadProvider
 from tsodso_core.ev_forecast import EvFleetForecast
+from tsodso_core.fleet import fleet_from_scenario
 
 
 @dataclass
 class DayAheadPlanner:
-    """Builds the TSO's inputs from a resolved scenario and solves any day of 2016."""
+    """The TSO's inputs from a resolved scenario, solved through the shared day-ahead path.
+
+    The fleet is ``tsodso_core.fleet.fleet_from_scenario`` (the draw the EV hosts and the
+    environment use); the solve is ``DayAheadProvider.result`` (the environment's path: the same
+    retry on a commitment time-out, the same disk cache, the same ``DayInfeasibleError``).
+    """
 
     scenario: dict[str, Any]
-    case: TsoCase
     time_limit_s: float
     mip_gap: float
+    cache_dir: str | None = None
 
     @classmethod
-    def from_scenario(cls, scenario: dict[str, Any]) -> DayAheadPlanner:
+    def from_scenario(
+        cls, scenario: dict[str, Any], cache_dir: str | None = None
+    ) -> DayAheadPlanner:
         tso = scenario["tso"]
-        return cls(scenario, load_tso_case(tso["case"]), tso["time_limit_s"], tso["mip_gap"])
+        return cls(scenario, float(tso["time_limit_s"]), float(tso["mip_gap"]), cache_dir)
+
+    @property
+    def provider(self) -> DayAheadProvider:
+        """The provider for the current limits (rebuilt when a node parameter changed them)."""
+        opts = (self.time_limit_s, self.mip_gap, self.cache_dir)
+        if getattr(self, "_provider_opts", None) != opts:
+            self._provider = DayAheadProvider.from_scenario(
+                self.scenario,
+                cache_dir=self.cache_dir,
+                time_limit_s=self.time_limit_s,
+                mip_gap=self.mip_gap,
+            )
+            self._provider_opts = opts
+        return self._provider
 
     def forecast(self, day: dt.date) -> EvFleetForecast:
         """The fleet's plug-in pattern and limits on ``day`` (the same draw the EV hosts use)."""
-        from ev_agents.scenario_fleet import fleet_from_scenario
-
         fleet = fleet_from_scenario(self.scenario)
         return fleet.forecast(fleet.day(day))
 
     def solve(self, day: dt.date | None = None) -> DayAheadResult:
-        """Commitment (SCIP) then pricing (Clarabel) of ``day`` (default: the scenario's)."""
+        """Commitment (SCIP) then pricing (Clarabel) of ``day`` (default: the scenario's), cached.
+
+        No end-of-day energy condition: office EVs are away at midnight by construction of the
+        fleet's mobility model (tsodso_core.fleet), so "end >= initial" cannot hold for them.
+        """
         day = day or self.scenario["day"]
-        # No end-of-day energy condition: office EVs are away at midnight by construction of
-        # the fleet's mobility model (ev_agents.fleet), so "end >= initial" cannot hold for them.
-        return solve_day_ahead(
-            self.case,
-            self.forecast(day),
-            day,
-            time_limit_s=self.time_limit_s,
-            mip_gap=self.mip_gap,
-            ev_end_at_least_initial=False,
-        )
+        return self.provider.result(self.forecast(day), day)
 
 
 def message_fields(result: DayAheadResult, scenario_name: str) -> dict[str, Any]:

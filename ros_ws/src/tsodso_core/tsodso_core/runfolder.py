@@ -8,12 +8,17 @@ from __future__ import annotations
 
 import csv
 import datetime as dt
+import fcntl
+import io
 import json
 import math
 import os
+import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 
 def new_run_dir(out_dir: str | Path, name: str, now: dt.datetime | None = None) -> Path:
@@ -45,26 +50,45 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def write_json(path: str | Path, data: Mapping[str, Any]) -> None:
-    """Write ``data`` as indented JSON atomically (temporary file, then rename)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_plain(data), indent=2) + "\n")
-    os.replace(tmp, path)
+def atomic_write_bytes(path: str | Path, data: bytes, mode: int = 0o644) -> Path:
+    """Write ``data`` to ``path`` atomically: a temporary file in the same folder, then rename.
+
+    Readers see the old file or the complete new one, never a partial write; the folder is
+    created if needed. This is the one atomic writer of the workspace (JSON, states, checkpoints,
+    caches).
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(tmp, mode)  # mkstemp makes 0600
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target
+
+
+def write_json(path: str | Path, data: Mapping[str, Any], indent: int | None = 2) -> Path:
+    """Write ``data`` as JSON atomically (numpy values and non-finite floats made plain)."""
+    text = json.dumps(_plain(data), indent=indent) + "\n"
+    return atomic_write_bytes(path, text.encode())
 
 
 class CsvAppender:
-    """Append rows to a CSV with a fixed header, flushing each batch so nothing is lost."""
+    """Append rows to a CSV with a fixed header, safely from several processes.
+
+    Each batch is written under an exclusive lock and flushed, so an interrupted run keeps every
+    row it wrote and hosts sharing one ``ev.csv`` never interleave. The header is written once, by
+    whichever writer finds the file empty.
+    """
 
     def __init__(self, path: str | Path, columns: Sequence[str]) -> None:
         self.path = Path(path)
         self.columns = list(columns)
-        fresh = not self.path.exists() or self.path.stat().st_size == 0
         self._file = self.path.open("a", newline="")
-        self._writer = csv.writer(self._file)
-        if fresh:
-            self._writer.writerow(self.columns)
-            self._file.flush()
 
     def write_rows(self, rows: Sequence[Sequence[Any]]) -> None:
         for row in rows:
@@ -72,8 +96,29 @@ class CsvAppender:
                 raise ValueError(
                     f"{self.path.name}: row has {len(row)} values for {len(self.columns)} columns"
                 )
-        self._writer.writerows(rows)
-        self._file.flush()
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerows([[_cell(v) for v in row] for row in rows])
+        fcntl.flock(self._file, fcntl.LOCK_EX)
+        try:
+            if self.path.stat().st_size == 0:
+                self._file.write(",".join(self.columns) + "\n")
+            self._file.write(buf.getvalue())
+            self._file.flush()
+        finally:
+            fcntl.flock(self._file, fcntl.LOCK_UN)
 
     def close(self) -> None:
         self._file.close()
+
+    def __enter__(self) -> CsvAppender:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _cell(value: Any) -> Any:
+    """Floats (numpy included) in their shortest round-trip form; everything else as is."""
+    if isinstance(value, float | np.floating):
+        return repr(float(value))
+    return value

@@ -6,21 +6,30 @@ the first problem raises one :class:`ScenarioError` naming the file, line, key a
 write instead. The resolved scenario (defaults filled in) is what a run writes to
 ``runs/<name>/config.yaml``.
 
-Device lists (``dso.pv_units``, ``dso.dg_units``, ``dso.stations``) are checked by the
-domain packages that own them, through hooks their ``scenario_checks`` modules register in
-:data:`ITEM_CHECKS`.
+The core owns the keys every layer reads (``name``, ``seed``, ``day``, ``n_ticks``, ``ev``,
+``run``).
+Every other section is registered by the package that owns it (:func:`register_section`), and
+the items of device lists by :func:`register_item_check`. A package names its registering module
+in its ``package.xml`` (``<export><tsodso_scenario module="pkg.module"/></export>``); the core
+finds those exports in the source tree and in the built workspace and imports them before the
+first scenario is resolved, so a new package adds its section without editing the core.
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import importlib
+import os
+import sys
+import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+from tsodso_core.fleet import FleetConfig
 
 REQUIRED = object()
 
@@ -43,7 +52,8 @@ class Field:
     items: str | None = None  # list of mappings, checked by ITEM_CHECKS[items]
 
 
-def _section(doc: str, **fields: Field) -> Field:
+def section(doc: str, **fields: Field) -> Field:
+    """A nested mapping of fields (a scenario section), defaulting to all its defaults."""
     return Field(dict, doc, default={}, fields=fields)
 
 
@@ -52,80 +62,12 @@ SCHEMA: dict[str, Field] = {
     "seed": Field(int, "seed of every random draw of the run", default=0, min=0),
     "day": Field(dt.date, "simulated day, YYYY-MM-DD in 2016 (SimBench year); Dec = test days"),
     "n_ticks": Field(int, "15-minute ticks to simulate from midnight", default=96, min=1, max=96),
-    "dso": _section(
-        "stage 2 distribution grid",
-        feeder=Field(str, "distribution feeder", default="ieee33", choices=("ieee33", "ieee69")),
-        settings=Field(
-            dict,
-            "GridSettings: v_min_pu, v_max_pu, v_root_pu, epsilon_gd, slack costs "
-            "(see dso_node.distflow.GridSettings)",
-            default={},
-            items="dso.settings",
-        ),
-        load_scale=Field(float, "multiplies every case load (1 = as cased)", default=1.0, min=0.0),
-        bus_types=Field(
-            dict,
-            "SimBench load profile per IEEE bus, overriding the default mapping, e.g. {5: G0-A}",
-            default={},
-            items="dso.bus_types",
-        ),
-        pv_units=Field(
-            list,
-            "PV plants: list of {bus, installed_kw, inverter_kva, profile}",
-            default=[],
-            items="dso.pv_units",
-        ),
-        dg_units=Field(
-            list,
-            "conventional DGs: list of {bus, p_min_kw, p_max_kw, s_max_kva, min_power_factor, "
-            "cost_p_gbp_per_kwh, cost_q_gbp_per_kvarh, name}",
-            default=[],
-            items="dso.dg_units",
-        ),
-        stations=Field(
-            list,
-            "charging-station groups: list of {name, kind, bus}",
-            default=[],
-            items="dso.stations",
-        ),
-        substation_price=_section(
-            "price lambda^T the substation buys at (eq. dso obj)",
-            source=Field(
-                str,
-                "constant | csv | tso (LMP of the TSO's connection bus)",
-                default="constant",
-                choices=("constant", "csv", "tso"),
-            ),
-            gbp_per_kwh=Field(float, "price when source is constant", default=0.12, min=0.0),
-            csv_path=Field(
-                str,
-                "CSV with columns tick,price_gbp_per_kwh (source: csv), "
-                "relative to the scenario file",
-                default="",
-            ),
-        ),
-    ),
-    "tso": _section(
-        "stage 1 transmission system operator",
-        enabled=Field(bool, "start the TSO node (day-ahead FC-UC, /tso/day_ahead)", default=False),
-        case=Field(
-            str,
-            "TSO case YAML (modified 6-bus network), relative to the scenario file",
-            default="../cases/tso_6bus.yaml",
-        ),
-        time_limit_s=Field(
-            float, "time limit of the unit commitment (SCIP)", default=30.0, min=0.1
-        ),
-        mip_gap=Field(
-            float, "relative MIP gap at which the commitment stops", default=0.01, min=0.0, max=1.0
-        ),
-    ),
-    "ev": _section(
+    "ev": section(
         "the EV fleet (agents on the scenario's charging stations)",
         n_ev=Field(int, "simulated EV agents over dso.stations (0 = none)", default=0, min=0),
         fleet=Field(
             dict,
-            "fleet distributions (ev_agents.fleet.FleetConfig keys, e.g. cohort_size: vehicles "
+            "fleet distributions (tsodso_core.fleet.FleetConfig keys, e.g. cohort_size: vehicles "
             "each agent stands for at the TSO)",
             default={},
             items="ev.fleet",
@@ -154,7 +96,7 @@ SCHEMA: dict[str, Field] = {
             min=0.0,
         ),
     ),
-    "run": _section(
+    "run": section(
         "how the graph runs",
         pacing=Field(
             str,
@@ -202,8 +144,70 @@ SCHEMA: dict[str, Field] = {
 # name -> callable(item, parent) raising ValueError with a clear message; ``parent`` is the
 # resolved mapping around the list so far (e.g. the dso section with its feeder).
 ITEM_CHECKS: dict[str, Callable[[Any, dict], None]] = {}
-# Modules whose import registers their hooks (each package checks the items it owns).
-CHECK_MODULES = ("dso_node.scenario_checks", "ev_agents.scenario_fleet")
+# Sections registered by their owners: name -> (rank in the resolved file, field, finalize).
+# ``finalize(section, scenario_dir)`` makes the section's paths absolute after resolution.
+_SECTIONS: dict[str, tuple[int, Field, Callable[[dict, Path], None] | None]] = {}
+_CORE_RANK = {"name": 0, "seed": 1, "day": 2, "n_ticks": 3, "ev": 30, "run": 40}
+EXPORT_TAG = "tsodso_scenario"
+_owners_loaded = False
+
+
+def register_section(
+    name: str,
+    section: Field,
+    rank: int = 50,
+    finalize: Callable[[dict, Path], None] | None = None,
+) -> None:
+    """Add a top-level section owned by a domain package (idempotent for the same name)."""
+    if name in SCHEMA:
+        raise ValueError(f"scenario key {name!r} belongs to the core; pick another section name")
+    _SECTIONS[name] = (rank, section, finalize)
+
+
+def register_item_check(name: str, check: Callable[[Any, dict], None]) -> None:
+    """Check the items of the list/mapping field whose ``items`` is ``name``."""
+    ITEM_CHECKS[name] = check
+
+
+def exported_modules(tag: str = EXPORT_TAG) -> list[str]:
+    """Modules named by ``<export><tag module=.../></export>`` in the workspace's package.xml files.
+
+    Looks in every ``sys.path`` entry that holds a ``package.xml`` (source folders) and in
+    ``share/<pkg>/package.xml`` of every ``AMENT_PREFIX_PATH`` prefix (the built workspace).
+    """
+    files: list[Path] = [Path(e) / "package.xml" for e in sys.path if e]
+    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+        files += sorted(Path(prefix, "share").glob("*/package.xml"))
+    modules: list[str] = []
+    for f in files:
+        try:
+            root = ET.parse(f).getroot()
+        except (OSError, ET.ParseError):
+            continue
+        for el in root.iterfind(f"export/{tag}"):
+            mod = el.get("module")
+            if mod and mod not in modules:
+                modules.append(mod)
+    return modules
+
+
+def load_section_owners() -> list[str]:
+    """Import every exported scenario module once (each registers its sections and checks)."""
+    global _owners_loaded
+    modules = exported_modules()
+    if not _owners_loaded:
+        for mod in modules:
+            importlib.import_module(mod)
+        _owners_loaded = True
+    return modules
+
+
+def full_schema() -> dict[str, Field]:
+    """The core keys and every registered section, in the order of the resolved file."""
+    load_section_owners()
+    merged = {k: (_CORE_RANK.get(k, 45), f) for k, f in SCHEMA.items()}
+    merged.update({k: (rank, f) for k, (rank, f, _) in _SECTIONS.items()})
+    return {k: f for k, (_, f) in sorted(merged.items(), key=lambda kv: kv[1][0])}
 
 
 def _type_name(t: type | tuple[type, ...]) -> str:
@@ -323,10 +327,28 @@ def _check_items(value: Any, hook: str, path: tuple[str, ...], ctx: _Ctx, parent
 
 def resolve_scenario(raw: Any, source: str = "<scenario>", text: str | None = None) -> dict:
     """Validate a parsed scenario mapping and fill defaults (``text`` gives line numbers)."""
-    for module in CHECK_MODULES:
-        importlib.import_module(module)
+    schema = full_schema()
+    if not _SECTIONS:
+        raise ScenarioError(
+            "no package registered its scenario sections (dso, tso, ...): the workspace is "
+            "neither built nor on sys.path; run scripts/bootstrap and source scripts/env.sh"
+        )
     ctx = _Ctx(source, _line_index(text) if text else {})
-    return _resolve(raw, SCHEMA, (), ctx)
+    return _resolve(raw, schema, (), ctx)
+
+
+class _NoDatesLoader(yaml.SafeLoader):
+    """SafeLoader that leaves dates as strings, so a bad date is a scenario error with its line."""
+
+
+_NoDatesLoader.yaml_implicit_resolvers = {
+    k: [(tag, rx) for tag, rx in v if tag != "tag:yaml.org,2002:timestamp"]
+    for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+
+
+def _yaml_load(text: str) -> Any:
+    return yaml.load(text, Loader=_NoDatesLoader)
 
 
 def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> dict:
@@ -339,7 +361,7 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         )
     text = path.read_text()
     try:
-        raw = yaml.safe_load(text)
+        raw = _yaml_load(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{path}: not valid YAML ({exc}); fix the syntax there") from None
     if raw is None:
@@ -347,21 +369,16 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     for dotted, value in (overrides or {}).items():
         _set_dotted(raw, dotted, value, str(path))
     resolved = resolve_scenario(raw, str(path), text)
-    tso = resolved["tso"]
-    if not Path(tso["case"]).is_absolute():
-        tso["case"] = str((path.parent / tso["case"]).resolve())
-    if tso["enabled"] and not Path(tso["case"]).is_file():
-        raise ScenarioError(
-            f"{path}: key 'tso.case': {tso['case']} does not exist; give the "
-            "TSO case YAML (config/cases/tso_6bus.yaml) relative to the scenario"
-        )
+    # Paths are relative to the scenario file, made absolute so the resolved copy works anywhere.
     ev = resolved["ev"]
     if not Path(ev["policy_dir"]).is_absolute():
         ev["policy_dir"] = str((path.parent / ev["policy_dir"]).resolve())
-    price = resolved["dso"]["substation_price"]
-    if price["csv_path"] and not Path(price["csv_path"]).is_absolute():
-        # Relative to the scenario file, made absolute so the resolved copy works from anywhere.
-        price["csv_path"] = str((path.parent / price["csv_path"]).resolve())
+    for name, (_, _, finalize) in _SECTIONS.items():
+        if finalize is not None:
+            try:
+                finalize(resolved[name], path.parent)
+            except ValueError as exc:
+                raise ScenarioError(f"{path}: {exc}") from None
     return resolved
 
 
@@ -397,4 +414,10 @@ def parse_override(text: str) -> tuple[str, Any]:
     if "=" not in text:
         raise ScenarioError(f"override '{text}' has no '=': write it as key.sub=value")
     key, value = text.split("=", 1)
-    return key.strip(), yaml.safe_load(value)
+    try:
+        return key.strip(), _yaml_load(value)
+    except yaml.YAMLError:
+        return key.strip(), value  # not YAML: the schema check says what the key expects
+
+
+register_item_check("ev.fleet", lambda item, parent: FleetConfig.from_dict(item))

@@ -1,11 +1,35 @@
-"""Which nodes a scenario starts, with which parameters (the plan behind scripts/launch.py)."""
+"""Which nodes a scenario starts, with which parameters (the plan behind scripts/launch.py).
+
+This is launch code: it sits above every package (as a ROS bringup package does) and may import
+them all; the supervisor that runs the plan is generic and lives in ``tsodso_core.launcher``.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
+from ev_agents.host import PolicyRefusedError, load_checked_policy
+from tsodso_core.fleet import fleet_from_scenario
 from tsodso_core.launcher import NodeSpec
+
+
+class PlanError(ValueError):
+    """The scenario cannot be launched as it stands; the message says why and what to change."""
+
+
+def check_plan(scenario: dict[str, Any]) -> None:
+    """Check what would make nodes fail after start: the EV hosts' starting policy."""
+    ev = scenario["ev"]
+    if ev["n_ev"] == 0:
+        return
+    try:
+        load_checked_policy(str(ev["policy"]), Path(ev["policy_dir"]))
+    except PolicyRefusedError as exc:
+        raise PlanError(
+            f"key 'ev.policy': the EV hosts' starting policy {ev['policy']!r} cannot be loaded: "
+            f"{exc}"
+        ) from None
 
 
 def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> list[NodeSpec]:
@@ -62,8 +86,6 @@ def _ev_hosts(scenario: dict[str, Any], common: dict[str, Any]) -> list[NodeSpec
             )
             for s in stations
         ]
-    from ev_agents.scenario_fleet import fleet_from_scenario
-
     fleet = fleet_from_scenario(scenario)
     return [
         NodeSpec(

@@ -6,8 +6,9 @@ a day once and keeps the result as JSON (the content of ``day_ahead.json``, from
 ``DayAheadResult.to_json_dict``) under a cache folder, named by a SHA-256 key of everything the
 schedule depends on:
 
-* the TSO case as loaded (YAML content after overrides) and the bytes of the TSO code
-  (``tso_node/case.py``, ``tso_node/fcuc.py``), so a changed model never serves a stale schedule;
+* the TSO case as loaded (YAML content after overrides) and the bytes of the TSO model code
+  (every module of ``tso_node`` but the node, figures and this cache), so a changed model never
+  serves a stale schedule;
 * the EV fleet forecast of the day (every array of ``EvFleetForecast``), i.e. the fleet's
   configuration, size, seed and the day's mobility;
 * the day, the window (first period, number of periods) and the solver options.
@@ -22,17 +23,22 @@ What stage 2 reads from a schedule (``DaySchedule``), per 15-minute tick t:
 The day-ahead MIP has a time limit, so on a loaded machine it can return a different incumbent;
 the cache pins the first schedule computed for a key, which keeps repeated episodes of a day
 consistent.
+
+This is the one day-ahead solve path: the TSO node (``DayAheadProvider.result``, the full
+``DayAheadResult``) and the environment (``DayAheadProvider.schedule``) share its retry of a
+commitment time-out (once, with four times the limit), its cache and its ``DayInfeasibleError``
+on a day the TSO proves infeasible.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as dt
 import hashlib
 import json
 import logging
 import os
-import tempfile
 import time
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
@@ -41,16 +47,26 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
+from tso_node.case import load_tso_case
+from tso_node.fcuc import (
+    CommitmentTimeoutError,
+    DayAheadResult,
+    SecurityInfeasibleError,
+    solve_day_ahead,
+)
+from tsodso_core import simbench
 from tsodso_core.ev_forecast import EvFleetForecast
+from tsodso_core.runfolder import atomic_write_bytes
 
 LOG = logging.getLogger(__name__)
 
 CACHE_FORMAT = "tsodso-day-ahead-cache"
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: the full DayAheadResult is stored beside the day_ahead.json content
 CASE_RELATIVE_PATH = Path("config") / "cases" / "tso_6bus.yaml"
-TSO_CODE_FILES = ("case.py", "fcuc.py")
-PERIODS_PER_DAY = 96
+# Modules of tso_node that do not change a schedule (everything else is hashed into the key).
+NOT_MODEL_CODE = ("node.py", "figures.py", "schedules.py", "day_ahead.py", "scenario_section.py")
 
 
 class ScheduleError(ValueError):
@@ -257,15 +273,46 @@ def forecast_digest(forecast: EvFleetForecast) -> str:
 
 
 def _tso_code_digest() -> str:
-    import tso_node.fcuc
-
+    """SHA-256 of the model code: tso_node's model modules and the SimBench reader they use."""
     h = hashlib.sha256()
-    base = Path(tso_node.fcuc.__file__).resolve().parent
-    for name in TSO_CODE_FILES:
-        p = base / name
-        h.update(name.encode())
-        h.update(p.read_bytes() if p.is_file() else b"<missing>")
+    files = [
+        p for p in Path(__file__).resolve().parent.glob("*.py") if p.name not in NOT_MODEL_CODE
+    ]
+    files.append(Path(simbench.__file__).resolve())
+    for p in sorted(files):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
     return h.hexdigest()
+
+
+def result_to_plain(result: DayAheadResult) -> dict[str, Any]:
+    """Every field of a ``DayAheadResult`` as JSON (arrays with dtype and shape)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(result):
+        v = getattr(result, f.name)
+        if isinstance(v, np.ndarray):
+            v = {"__ndarray__": v.dtype.str, "shape": list(v.shape), "data": v.ravel().tolist()}
+        elif isinstance(v, tuple):
+            v = list(v)
+        elif isinstance(v, np.generic):
+            v = v.item()
+        out[f.name] = v
+    return out
+
+
+def result_from_plain(d: Mapping[str, Any]) -> DayAheadResult:
+    """The inverse of :func:`result_to_plain`."""
+    kw: dict[str, Any] = {}
+    for f in dataclasses.fields(DayAheadResult):
+        if f.name not in d:
+            raise ScheduleError(f"cached day-ahead result lacks {f.name!r}")
+        v = d[f.name]
+        if isinstance(v, dict) and "__ndarray__" in v:
+            v = np.asarray(v["data"], dtype=np.dtype(v["__ndarray__"])).reshape(v["shape"])
+        elif isinstance(v, list):
+            v = tuple(v)
+        kw[f.name] = v
+    return DayAheadResult(**kw)
 
 
 # --------------------------------------------------------------------------------------------
@@ -297,10 +344,6 @@ class DayAheadProvider:
         ev_end_at_least_initial: bool = False,
         memory_cache_size: int = 4,
     ) -> None:
-        import yaml
-
-        from tso_node.case import load_tso_case
-
         self.case_path = Path(case_path) if case_path is not None else default_case_path()
         if not self.case_path.is_file():
             raise ScheduleError(
@@ -327,11 +370,22 @@ class DayAheadProvider:
                 default=str,
             ).encode()
         ).hexdigest()
-        self._memory: OrderedDict[str, DaySchedule] = OrderedDict()
+        self._memory: OrderedDict[str, DayAheadResult] = OrderedDict()
         self._memory_size = int(memory_cache_size)
         self.n_solves = 0
         self.n_disk_loads = 0
         self.n_memory_hits = 0
+
+    @classmethod
+    def from_scenario(
+        cls, scenario: Mapping[str, Any], cache_dir: str | os.PathLike[str] | None = None, **kw: Any
+    ) -> DayAheadProvider:
+        """The provider of a resolved scenario's ``tso`` section (case, time limit, MIP gap)."""
+        tso = scenario.get("tso") or {}
+        opts = {"time_limit_s": float(tso.get("time_limit_s", 30.0))}
+        opts["mip_gap"] = float(tso.get("mip_gap", 0.01))
+        opts.update(kw)
+        return cls(case_path=tso.get("case") or None, cache_dir=cache_dir, **opts)
 
     # ---------------------------------------------------------------- keys and paths
     def key(
@@ -368,6 +422,21 @@ class DayAheadProvider:
         first_period: int = 0,
     ) -> DaySchedule:
         """The day-ahead schedule of ``day`` for ``forecast`` over ``n_periods`` periods."""
+        fc = forecast_window(forecast, n_periods, first_period)
+        key = self.key(forecast, day, n_periods, first_period)
+        result = self.result(forecast, day, n_periods, first_period)
+        path = self.cache_file(key, day)
+        stored = path if path.is_file() else None  # None: the cache could not be written
+        return DaySchedule.from_json_dict(result.to_json_dict(), fc.agent_ids, key, stored)
+
+    def result(
+        self,
+        forecast: EvFleetForecast,
+        day: dt.date,
+        n_periods: int | None = None,
+        first_period: int = 0,
+    ) -> DayAheadResult:
+        """The full ``DayAheadResult`` of ``day`` (memory, then disk, then a solve)."""
         day = _check_day(day)
         fc = forecast_window(forecast, n_periods, first_period)
         key = self.key(forecast, day, n_periods, first_period)
@@ -379,18 +448,18 @@ class DayAheadProvider:
         marker = path.with_suffix(".infeasible")
         if marker.exists():
             raise DayInfeasibleError(marker.read_text())
-        sched = self._load(path, key, fc.agent_ids)
-        if sched is not None:
+        result = self._load(path, key)
+        if result is not None:
             self.n_disk_loads += 1
         else:
-            sched = self._solve_and_store(fc, day, first_period, key, path)
+            result = self._solve_and_store(fc, day, first_period, key, path)
         if self._memory_size:
-            self._memory[key] = sched
+            self._memory[key] = result
             while len(self._memory) > self._memory_size:
                 self._memory.popitem(last=False)
-        return sched
+        return result
 
-    def _load(self, path: Path, key: str, agent_ids: Sequence[str]) -> DaySchedule | None:
+    def _load(self, path: Path, key: str) -> DayAheadResult | None:
         if not path.is_file():
             return None
         try:
@@ -399,16 +468,34 @@ class DayAheadProvider:
                 raise ScheduleError("not a current tsodso day-ahead cache file")
             if blob.get("key") != key:
                 raise ScheduleError("its key differs from the requested one")
-            return DaySchedule.from_json_dict(blob["day_ahead"], agent_ids, key, path)
+            return result_from_plain(blob["result"])
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             LOG.warning("ignoring unusable day-ahead cache file %s (%s); re-solving", path, exc)
             return None
 
+    def _solve(self, fc: EvFleetForecast, day: dt.date, first_period: int) -> DayAheadResult:
+        """Solve; a commitment time-out is retried once with four times the limit."""
+        try:
+            return solve_day_ahead(
+                self.case, fc, day, first_period=first_period, **self.solver_options
+            )
+        except CommitmentTimeoutError:
+            # No incumbent yet is a matter of time, not of the day: try once, 4x longer.
+            longer = {
+                **self.solver_options,
+                "time_limit_s": 4.0 * self.solver_options["time_limit_s"],
+            }
+            LOG.warning(
+                "no commitment for %s within %s s; retrying with %s s",
+                day,
+                self.solver_options["time_limit_s"],
+                longer["time_limit_s"],
+            )
+            return solve_day_ahead(self.case, fc, day, first_period=first_period, **longer)
+
     def _solve_and_store(
         self, fc: EvFleetForecast, day: dt.date, first_period: int, key: str, path: Path
-    ) -> DaySchedule:
-        from tso_node.fcuc import solve_day_ahead
-
+    ) -> DayAheadResult:
         LOG.info(
             "solving the day-ahead FC-UC of %s (%d periods, %d agents); cache miss",
             day,
@@ -416,40 +503,19 @@ class DayAheadProvider:
             fc.n_agents,
         )
         t0 = time.perf_counter()
-        from tso_node.fcuc import CommitmentTimeoutError, SecurityInfeasibleError
-
         try:
-            try:
-                result = solve_day_ahead(
-                    self.case, fc, day, first_period=first_period, **self.solver_options
-                )
-            except CommitmentTimeoutError:
-                # No incumbent yet is a matter of time, not of the day: try once, 4x longer.
-                longer = {
-                    **self.solver_options,
-                    "time_limit_s": 4.0 * self.solver_options["time_limit_s"],
-                }
-                LOG.warning(
-                    "no commitment for %s within %s s; retrying with %s s",
-                    day,
-                    self.solver_options["time_limit_s"],
-                    longer["time_limit_s"],
-                )
-                result = solve_day_ahead(self.case, fc, day, first_period=first_period, **longer)
+            result = self._solve(fc, day, first_period)
         except SecurityInfeasibleError as exc:
             message = f"the day-ahead FC-UC of {day} is infeasible: {exc}"
-            try:  # remembered, so a training loop does not solve this day again
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.with_suffix(".infeasible").write_text(message)
-            except OSError:
-                pass
+            # remembered, so a training loop does not solve this day again
+            with contextlib.suppress(OSError):
+                atomic_write_bytes(path.with_suffix(".infeasible"), message.encode())
             raise DayInfeasibleError(message) from exc
         except Exception as exc:
-            exc.add_note(f"while solving the day-ahead schedule of {day} for the EV environment")
+            exc.add_note(f"while solving the day-ahead schedule of {day}")
             raise
         self.n_solves += 1
         LOG.info("day-ahead of %s solved in %.1f s", day, time.perf_counter() - t0)
-        content = result.to_json_dict()
         blob = {
             "format": CACHE_FORMAT,
             "version": CACHE_VERSION,
@@ -463,11 +529,11 @@ class DayAheadProvider:
                 "case_overrides": self.case_overrides,
                 "solver": self.solver_options,
             },
-            "day_ahead": content,
+            "day_ahead": result.to_json_dict(),
+            "result": result_to_plain(result),
         }
-        stored: Path | None = path
         try:
-            _atomic_write_json(path, blob)
+            atomic_write_bytes(path, json.dumps(blob).encode())
         except OSError as exc:  # keep the solved schedule; only the cache is lost
             LOG.warning(
                 "cannot write the day-ahead cache %s (%s); the schedule is used but will be "
@@ -476,25 +542,10 @@ class DayAheadProvider:
                 path,
                 exc,
             )
-            stored = None
-        return DaySchedule.from_json_dict(content, fc.agent_ids, key, stored)
+        return result
 
 
 def _check_day(day: Any) -> dt.date:
     if isinstance(day, dt.datetime) or not isinstance(day, dt.date):
         raise ScheduleError(f"day must be a datetime.date, got {day!r}")
     return day
-
-
-def _atomic_write_json(path: Path, blob: Mapping[str, Any]) -> None:
-    """Write JSON to a temporary file in the same folder, then rename (never a partial file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".day-ahead-", suffix=".json.tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(blob, fh)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a cache is as readable as other files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

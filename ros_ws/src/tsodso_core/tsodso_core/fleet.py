@@ -31,10 +31,9 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from tsodso_core.clock import TICK_H, TICKS_PER_DAY
 from tsodso_core.ev_forecast import EvFleetForecast
 
-TICK_H = 0.25  # one tick = 15 minutes
-TICKS_PER_DAY = 96
 STATION_TYPES = ("home", "office")
 HOME, OFFICE = 0, 1  # codes of STATION_TYPES in Fleet.station_type
 
@@ -611,3 +610,33 @@ def _draw_day(
         end_target_kwh=end_target,
         n_repaired=int(repaired.sum()),
     )
+
+
+# --------------------------------------------------------------------------------------------
+# the scenario's fleet: the one draw the TSO node, the EV hosts, the launcher and the env share
+
+
+def stations_from_scenario(scenario: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The fleet's station list from ``dso.stations`` ({name, kind, bus} → {name, type, bus})."""
+    out = []
+    for s in scenario["dso"]["stations"]:
+        st = {"name": s["name"], "type": s.get("kind", s.get("type")), "bus": s["bus"]}
+        if s.get("n_ev") is not None:
+            st["n_ev"] = s["n_ev"]
+        out.append(st)
+    return out
+
+
+def fleet_from_scenario(scenario: Mapping[str, Any]) -> Fleet:
+    """Draw the scenario's fleet: ``ev.n_ev`` agents over ``dso.stations``, ``ev.fleet``
+    distributions, seeded by ``seed``. Every component that needs the fleet calls this."""
+    n_ev = int(scenario["ev"]["n_ev"])
+    if n_ev < 1:
+        raise FleetConfigError("ev.n_ev is 0: set ev.n_ev to the number of EV agents to simulate")
+    stations = stations_from_scenario(scenario)
+    if not stations:
+        raise FleetConfigError(
+            "ev.n_ev > 0 but dso.stations is empty: add charging-station groups "
+            "({name, kind: home|office, bus}) for the EVs to plug into"
+        )
+    return Fleet.from_config(scenario["ev"]["fleet"], stations, n_ev, int(scenario["seed"]))

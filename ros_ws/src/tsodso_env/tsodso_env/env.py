@@ -22,12 +22,18 @@ Per tick t (``VectorEnvCore.step_arrays``, all EVs at once, no per-agent Python 
    r = (λFR·R − κ(R̃ − R) − λP·P + λQ·Q)·Δt in GBP for one vehicle;
 4. advance the energies (eq. ev storage soc) and observe tick t+1.
 
-Observation (eq. observation and the documented extras of ``policy.OBS_LAYOUT``) at tick t:
-λP, λQ at the EV's bus are the prices *settled at tick t − 1* (the DSO publishes prices after the
-EVs act; at tick 0 they come from a solve of tick 0 without EV injections); λ^FR_t and R̃_t are
-day-ahead values of tick t (R̃ shown as 0 while the EV is away, as the mapping treats it);
-E, connected, hours to departure and energy needed are the EV's state at t. The terminal
-observation (after the last tick) has λ^FR = R̃ = 0 (no schedule past the horizon).
+Observation: ``ev_agents.observation.observe`` (eq. observation and the documented extras of
+``OBS_LAYOUT``), the function the live EV hosts call too: λP, λQ at the EV's bus are the prices
+*settled at tick t − 1* (at tick 0 from a solve of tick 0 without EV injections); λ^FR_t and R̃_t
+are day-ahead values of tick t; the terminal observation has λ^FR = R̃ = 0.
+
+The fleet is ``tsodso_core.fleet.fleet_from_scenario`` of the scenario (with the ``n_ev`` and
+``fleet_cfg`` arguments written into its ``ev`` section first): the same draw as the TSO node's
+and the EV hosts' for the same scenario and seed. The day-ahead schedule comes from
+``tso_node.schedules.DayAheadProvider.from_scenario``, the TSO node's own solve path.
+
+The environment can be deep-copied and pickled at any time (vector-env wrappers copy it into
+worker processes): the DSO's solver objects are dropped and rebuilt on unpickling.
 
 The episode ends after ``n_ticks`` ticks: ``terminations`` are True at the end of a full day (the
 day is the POMG's horizon), ``truncations`` True when the scenario stops earlier (n_ticks < 96).
@@ -59,32 +65,14 @@ from ev_agents.dispatch import (
     Dispatch,
     FleetDay,
     RewardBreakdown,
-    map_actions_reference,
     reward,
 )
-from ev_agents.fleet import TICK_H, TICKS_PER_DAY, Fleet, FleetConfig
-from ev_agents.policy import OBS_LAYOUT, build_observations
-from ev_agents.scenario_fleet import stations_from_scenario
-from ev_agents.schedules import DayAheadProvider, DayInfeasibleError, DaySchedule
+from ev_agents.observation import OBS_BOUNDS, OBS_LAYOUT, observe
+from tso_node.schedules import DayAheadProvider, DayInfeasibleError, DaySchedule
+from tsodso_core.clock import TICK_H, TICKS_PER_DAY
+from tsodso_core.fleet import Fleet, FleetConfig, FleetConfigError, fleet_from_scenario
 
-DEFAULT_N_EV = 120  # the paper's case study (Sec. V.A): 120 EVs on the 33-bus feeder
-DEFAULT_KAPPA_GBP_PER_KW_H = 0.05  # κ of eq. reward dso; the scenario schema's default
-# Used when neither the arguments nor the scenario give a fleet config: the TSO case
-# (config/cases/tso_6bus.yaml) is sized for 120 agents of 50 vehicles each; with single-vehicle
-# agents the days stay secure but the EVs' reserve is too small to matter to the TSO.
-DEFAULT_FLEET_CFG: dict[str, Any] = {"cohort_size": 50.0}
 Split = Literal["train", "test"]
-
-_OBS_BOUNDS: dict[str, tuple[float, float]] = {
-    "lmp_p_gbp_per_kwh": (-np.inf, np.inf),
-    "lmp_q_gbp_per_kvarh": (-np.inf, np.inf),
-    "fr_price_gbp_per_kw_h": (-np.inf, np.inf),
-    "fr_scheduled_kw": (0.0, np.inf),
-    "energy_kwh": (0.0, np.inf),
-    "connected": (0.0, 1.0),
-    "hours_to_departure": (0.0, TICKS_PER_DAY * TICK_H),
-    "energy_needed_kwh": (0.0, np.inf),
-}
 REWARD_PARTS = ("fr_revenue_gbp", "penalty_gbp", "p_cost_gbp", "q_revenue_gbp")
 
 LOG = logging.getLogger(__name__)
@@ -109,32 +97,37 @@ def _check_scenario(scenario: Any) -> None:
         )
 
 
-def fleet_for_env(
+def scenario_for_env(
     scenario: Mapping[str, Any],
     fleet_cfg: Mapping[str, Any] | FleetConfig | None = None,
     n_ev: int | None = None,
-) -> Fleet:
-    """The fleet of the env: arguments first, then the scenario's ``ev`` section, then defaults.
+    kappa_gbp_per_kw_h: float | None = None,
+) -> dict[str, Any]:
+    """The scenario with the env's overrides written into its ``ev`` section.
 
-    ``n_ev``: argument, else ``ev.n_ev`` if >= 1, else DEFAULT_N_EV. ``fleet_cfg``: argument,
-    else a non-empty ``ev.fleet``, else DEFAULT_FLEET_CFG (FleetConfig defaults otherwise).
-    Seeded by the scenario's ``seed``.
+    ``n_ev`` replaces ``ev.n_ev``, ``fleet_cfg`` replaces ``ev.fleet`` and ``kappa_gbp_per_kw_h``
+    replaces ``ev.kappa_gbp_per_kw_h``. Writing them into the scenario (instead of drawing
+    another way) keeps one fleet draw for the env and the live graph.
     """
     _check_scenario(scenario)
-    ev = scenario.get("ev") or {}
-    n = n_ev if n_ev is not None else (ev.get("n_ev") or DEFAULT_N_EV)
-    cfg = fleet_cfg if fleet_cfg is not None else (ev.get("fleet") or DEFAULT_FLEET_CFG)
-    return Fleet.from_config(cfg, stations_from_scenario(scenario), n, int(scenario["seed"]))
+    out = dict(scenario)
+    ev = dict(out.get("ev") or {})
+    if n_ev is not None:
+        ev["n_ev"] = int(n_ev)
+    if fleet_cfg is not None:
+        ev["fleet"] = fleet_cfg.to_dict() if isinstance(fleet_cfg, FleetConfig) else dict(fleet_cfg)
+    if kappa_gbp_per_kw_h is not None:
+        ev["kappa_gbp_per_kw_h"] = float(kappa_gbp_per_kw_h)
+    out["ev"] = ev
+    return out
 
 
-def provider_for_scenario(scenario: Mapping[str, Any]) -> DayAheadProvider:
-    """The default TSO provider: the scenario's ``tso`` section if present, else tso_6bus.yaml."""
-    tso = scenario.get("tso") or {}
-    return DayAheadProvider(
-        case_path=tso.get("case") or None,
-        time_limit_s=float(tso.get("time_limit_s", 60.0)),
-        mip_gap=float(tso.get("mip_gap", 1e-3)),
-    )
+def fleet_for_env(scenario: Mapping[str, Any]) -> Fleet:
+    """``fleet_from_scenario``, with its errors as ``EnvConfigError``."""
+    try:
+        return fleet_from_scenario(scenario)
+    except (FleetConfigError, KeyError) as exc:
+        raise EnvConfigError(f"the scenario's fleet cannot be drawn: {exc}") from None
 
 
 def _grid_info(res: TickResult) -> dict[str, Any]:
@@ -155,10 +148,7 @@ def _grid_info(res: TickResult) -> dict[str, Any]:
 class VectorEnvCore:
     """The POMG on arrays: ``reset_arrays`` → obs (n, d); ``step_arrays(actions (n, 3))``.
 
-    ``mapping="vectorised"`` (default) maps, aggregates and rewards all EVs with numpy;
-    ``mapping="reference"`` does the same one EV at a time in plain Python (with
-    ``map_actions_reference``): it exists only so a test can show both give the same
-    trajectories.
+    All EVs are mapped, aggregated and rewarded at once with numpy (no per-agent loops).
     """
 
     def __init__(
@@ -167,11 +157,10 @@ class VectorEnvCore:
         fleet: Fleet,
         provider: DayAheadProvider,
         split: Split = "train",
-        kappa_gbp_per_kw_h: float = DEFAULT_KAPPA_GBP_PER_KW_H,
+        kappa_gbp_per_kw_h: float = 0.05,
         days: Sequence[dt.date] | None = None,
         obs_layout: Sequence[str] = OBS_LAYOUT,
         substation_price: Literal["tso", "scenario"] = "tso",
-        mapping: Literal["vectorised", "reference"] = "vectorised",
     ) -> None:
         _check_scenario(scenario)
         if split not in ("train", "test"):
@@ -181,12 +170,10 @@ class VectorEnvCore:
             raise EnvConfigError("kappa_gbp_per_kw_h must be a finite number >= 0")
         if substation_price not in ("tso", "scenario"):
             raise EnvConfigError("substation_price must be 'tso' (TSO LMP) or 'scenario'")
-        if mapping not in ("vectorised", "reference"):
-            raise EnvConfigError("mapping must be 'vectorised' or 'reference'")
-        unknown = [k for k in obs_layout if k not in _OBS_BOUNDS]
+        unknown = [k for k in obs_layout if k not in OBS_BOUNDS]
         if unknown or not obs_layout:
             raise EnvConfigError(
-                f"obs_layout names unknown features {unknown}; use names of {list(_OBS_BOUNDS)}"
+                f"obs_layout names unknown features {unknown}; use names of {list(OBS_BOUNDS)}"
             )
         self.scenario = dict(scenario)
         self.fleet = fleet
@@ -195,7 +182,6 @@ class VectorEnvCore:
         self.kappa_gbp_per_kw_h = kappa
         self.obs_layout = tuple(obs_layout)
         self.substation_price = substation_price
-        self.mapping = mapping
         self.n_ticks = int(scenario["n_ticks"])
         if not 1 <= self.n_ticks <= TICKS_PER_DAY:
             raise EnvConfigError(f"n_ticks = {self.n_ticks} must be in 1..{TICKS_PER_DAY}")
@@ -246,8 +232,8 @@ class VectorEnvCore:
 
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(low, high) of one agent's observation vector in ``obs_layout`` order."""
-        low = np.array([_OBS_BOUNDS[k][0] for k in self.obs_layout])
-        high = np.array([_OBS_BOUNDS[k][1] for k in self.obs_layout])
+        low = np.array([OBS_BOUNDS[k][0] for k in self.obs_layout])
+        high = np.array([OBS_BOUNDS[k][1] for k in self.obs_layout])
         return low, high
 
     # ---------------------------------------------------------------- days
@@ -382,19 +368,11 @@ class VectorEnvCore:
         t = self.fleet_day.tick
         r_sched = self.schedule.fr_scheduled_kw[t]
         lfr = float(self.schedule.fr_price_gbp_per_kw_h[t])
-        if self.mapping == "reference":
-            d, ev_p, ev_q = self._map_reference(a, r_sched)
-        else:
-            d = self.fleet_day.dispatch(a, r_sched)
-            ev_p = np.bincount(self.bus_index, weights=d.p_kw, minlength=self.n_bus)
-            ev_q = np.bincount(self.bus_index, weights=d.q_kvar, minlength=self.n_bus)
+        d, ev_p, ev_q = self._dispatch(a, r_sched)
         res = self.dso.solve_tick(t, float(self._price[t]), ev_p, ev_q)
         lp = res.p_lmp_gbp_per_kwh[self.bus_index]
         lq = res.q_lmp_gbp_per_kvarh[self.bus_index]
-        if self.mapping == "reference":
-            rw = self._reward_reference(d, lp, lq, lfr)
-        else:
-            rw = reward(d, lp, lq, lfr, self.kappa_gbp_per_kw_h, TICK_H)
+        rw = self._reward(d, lp, lq, lfr)
         self.fleet_day.advance(d)
         self._lmp_p, self._lmp_q = lp, lq
         self.last_result, self.last_dispatch = res, d
@@ -418,108 +396,66 @@ class VectorEnvCore:
             "grid": _grid_info(res),
         }
         if done:
-            info["user_satisfaction"] = self.fleet_day.user_satisfaction()
-            info["end_target_met"] = self.fleet_day.end_target_met()
+            info["end_of_day"] = self.end_of_day()
         return self._observe(), rw.total_gbp, done, info
 
-    # ---------------------------------------------------------------- observations
-    def _observe(self) -> np.ndarray:
-        fd = self.fleet_day
-        assert fd is not None and self.schedule is not None
-        t = fd.tick
-        if self.mapping == "reference":
-            return self._observe_reference()
-        if t < fd.plan.n_ticks:
-            feats: dict[str, Any] = fd.features()
-        else:  # after the last tick of the day: nothing pending, nobody plugged in
-            zeros = np.zeros(self.n)
-            feats = {
-                "energy_kwh": fd.energy_kwh.copy(),
-                "connected": zeros,
-                "hours_to_departure": zeros,
-                "energy_needed_kwh": zeros,
-            }
-        if t < self.n_ticks:
-            feats["fr_price_gbp_per_kw_h"] = float(self.schedule.fr_price_gbp_per_kw_h[t])
-            feats["fr_scheduled_kw"] = self.schedule.fr_scheduled_kw[t] * feats["connected"]
-        else:
-            feats["fr_price_gbp_per_kw_h"] = 0.0
-            feats["fr_scheduled_kw"] = np.zeros(self.n)
-        feats["lmp_p_gbp_per_kwh"] = self._lmp_p
-        feats["lmp_q_gbp_per_kvarh"] = self._lmp_q
-        return build_observations(feats, self.n, self.obs_layout)
-
-    # ---------------------------------------------------------------- per-agent reference
-    def _map_reference(
+    # ---------------------------------------------------------------- the contracts
+    def _dispatch(
         self, a: np.ndarray, r_sched: np.ndarray
     ) -> tuple[Dispatch, np.ndarray, np.ndarray]:
-        fd = self.fleet_day
-        assert fd is not None
-        t = fd.tick
-        d = map_actions_reference(
-            a,
-            fd.energy_kwh,
-            r_sched,
-            fd.plan.connected[t],
-            fd.plan.ticks_to_departure[t],
-            fd.plan.pending_target_kwh[t],
-            fd.limits,
-            fd.period_h,
-        )
-        ev_p, ev_q = np.zeros(self.n_bus), np.zeros(self.n_bus)
-        for i in range(self.n):
-            b = int(self.bus_index[i])
-            ev_p[b] += float(d.p_kw[i])
-            ev_q[b] += float(d.q_kvar[i])
+        """Map all actions (eq. action) and sum P, Q per feeder bus."""
+        assert self.fleet_day is not None
+        d = self.fleet_day.dispatch(a, r_sched)
+        ev_p = np.bincount(self.bus_index, weights=d.p_kw, minlength=self.n_bus)
+        ev_q = np.bincount(self.bus_index, weights=d.q_kvar, minlength=self.n_bus)
         return d, ev_p, ev_q
 
-    def _reward_reference(
-        self, d: Dispatch, lp: np.ndarray, lq: np.ndarray, lfr: float
-    ) -> RewardBreakdown:
-        n, k, dt_h = self.n, self.kappa_gbp_per_kw_h, TICK_H
-        parts = {name: np.zeros(n) for name in ("total", "fr", "pen", "p", "q")}
-        for i in range(n):
-            r, rs = float(d.fr_kw[i]), float(d.fr_scheduled_kw[i])
-            p, q = float(d.p_kw[i]), float(d.q_kvar[i])
-            parts["fr"][i] = lfr * r * dt_h
-            parts["pen"][i] = k * (rs - r) * dt_h
-            parts["p"][i] = float(lp[i]) * p * dt_h
-            parts["q"][i] = float(lq[i]) * q * dt_h
-            parts["total"][i] = (
-                lfr * r - k * (rs - r) - float(lp[i]) * p + float(lq[i]) * q
-            ) * dt_h
-        return RewardBreakdown(parts["total"], parts["fr"], parts["pen"], parts["p"], parts["q"])
+    def _reward(self, d: Dispatch, lp: np.ndarray, lq: np.ndarray, lfr: float) -> RewardBreakdown:
+        """Eq. reward dso at the settled prices (``ev_agents.dispatch.reward``, as the hosts)."""
+        return reward(d, lp, lq, lfr, self.kappa_gbp_per_kw_h, TICK_H)
 
-    def _observe_reference(self) -> np.ndarray:
+    def _observe(self) -> np.ndarray:
+        assert self.fleet_day is not None and self.schedule is not None
+        return observe(
+            self.fleet_day,
+            self.schedule.fr_price_gbp_per_kw_h,
+            self.schedule.fr_scheduled_kw,
+            self._lmp_p,
+            self._lmp_q,
+            self.n_ticks,
+            self.obs_layout,
+        )
+
+    def end_of_day(self) -> dict[str, Any]:
+        """The day's end results: user satisfaction and the end-of-day targets met."""
         fd = self.fleet_day
-        assert fd is not None and self.schedule is not None
-        t, plan = fd.tick, fd.plan
-        rows = []
-        for i in range(self.n):
-            e = float(fd.energy_kwh[i])
-            if t < plan.n_ticks:
-                conn = bool(plan.connected[t, i])
-                ttd = float(plan.ticks_to_departure[t, i])
-                pending = np.isfinite(ttd)
-                hours = ttd * fd.period_h if pending else 0.0
-                need = max(float(plan.pending_target_kwh[t, i]) - e, 0.0) if pending else 0.0
-            else:
-                conn, hours, need = False, 0.0, 0.0
-            in_horizon = t < self.n_ticks
-            lfr = float(self.schedule.fr_price_gbp_per_kw_h[t]) if in_horizon else 0.0
-            rs = float(self.schedule.fr_scheduled_kw[t, i]) if in_horizon and conn else 0.0
-            feats = {
-                "lmp_p_gbp_per_kwh": float(self._lmp_p[i]),
-                "lmp_q_gbp_per_kvarh": float(self._lmp_q[i]),
-                "fr_price_gbp_per_kw_h": lfr,
-                "fr_scheduled_kw": rs,
-                "energy_kwh": e,
-                "connected": float(conn),
-                "hours_to_departure": hours,
-                "energy_needed_kwh": need,
-            }
-            rows.append([feats[k] for k in self.obs_layout])
-        return np.array(rows, dtype=float).reshape(self.n, self.obs_dim)
+        assert fd is not None
+        departed = fd.departed()
+        met = fd.end_target_met()
+        has_target = np.isfinite(fd.plan.end_target_kwh)
+        return {
+            "user_satisfaction": fd.user_satisfaction(),
+            "n_departures": int(departed.sum()),
+            "end_target_met": met,
+            "n_end_targets": int(has_target.sum()),
+            "n_end_targets_met": int(met.sum()),
+        }
+
+    # ---------------------------------------------------------------- copy and pickle
+    def __getstate__(self) -> dict[str, Any]:
+        """Everything but the DSO's solver objects, which cannot be pickled (rebuilt on load)."""
+        state = dict(self.__dict__)
+        state["dso"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if self.day is not None:
+            self.dso = DsoDay({**self.scenario, "day": self.day})
+            # The solver keeps what its first solve set up (Clarabel updates data in place), so
+            # the copy repeats the reset's base solve first: then it steps bit for bit as the
+            # original does.
+            self.dso.solve_tick(0, float(self._price[0]))
 
 
 class TsoDsoEvEnv(ParallelEnv):
@@ -533,7 +469,9 @@ class TsoDsoEvEnv(ParallelEnv):
 
     ``reset(seed, options)``: ``options["day"]`` (date or YYYY-MM-DD) forces the day; other
     option keys are ignored. Infos per agent: the tick, the reward's parts, P/Q/R, the voltage at
-    the EV's bus and ``grid`` (one dict shared by all agents: bus voltages, feasibility).
+    the EV's bus and ``grid`` (one dict shared by all agents: bus voltages, feasibility); at the
+    last step also ``end_of_day``: user satisfaction, departures, end-of-day targets and whether
+    this EV met its own. ``render_mode`` is None (nothing is rendered).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -541,6 +479,7 @@ class TsoDsoEvEnv(ParallelEnv):
         "render_modes": [],
         "is_parallelizable": True,
     }
+    render_mode: str | None = None  # no rendering (the run folder's figures are the view)
 
     def __init__(
         self,
@@ -553,22 +492,26 @@ class TsoDsoEvEnv(ParallelEnv):
         days: Sequence[dt.date] | None = None,
         obs_layout: Sequence[str] = OBS_LAYOUT,
         substation_price: Literal["tso", "scenario"] = "tso",
-        mapping: Literal["vectorised", "reference"] = "vectorised",
+        render_mode: str | None = None,
     ) -> None:
-        fleet = fleet_for_env(scenario, fleet_cfg, n_ev)
-        if kappa_gbp_per_kw_h is None:
-            ev = scenario.get("ev") or {}
-            kappa_gbp_per_kw_h = float(ev.get("kappa_gbp_per_kw_h", DEFAULT_KAPPA_GBP_PER_KW_H))
+        if render_mode is not None:
+            raise EnvConfigError(
+                f"render_mode {render_mode!r} is not supported: this env does not render (use "
+                "render_mode=None; a run folder's figures/ are drawn by ev_agents.report)"
+            )
+        scenario = scenario_for_env(scenario, fleet_cfg, n_ev, kappa_gbp_per_kw_h)
+        fleet = fleet_for_env(scenario)
+        if provider is None:
+            provider = DayAheadProvider.from_scenario(scenario)
         self.core = VectorEnvCore(
             scenario,
             fleet,
-            provider if provider is not None else provider_for_scenario(scenario),
+            provider,
             split=split,
-            kappa_gbp_per_kw_h=kappa_gbp_per_kw_h,
+            kappa_gbp_per_kw_h=float(scenario["ev"].get("kappa_gbp_per_kw_h", 0.05)),
             days=days,
             obs_layout=obs_layout,
             substation_price=substation_price,
-            mapping=mapping,
         )
         self.possible_agents: list[str] = list(fleet.agent_ids)
         self.agents: list[str] = []
@@ -620,6 +563,12 @@ class TsoDsoEvEnv(ParallelEnv):
         terminations = dict.fromkeys(agents, done and full_day)
         truncations = dict.fromkeys(agents, done and not full_day)
         infos = self._agent_infos(info)
+        if done:  # the day's end results, in every agent's info of the last step
+            end = info["end_of_day"]
+            met = end["end_target_met"].tolist()
+            common = {k: v for k, v in end.items() if k != "end_target_met"}
+            for i, a in enumerate(agents):
+                infos[a]["end_of_day"] = {**common, "end_target_met": met[i]}
         obs_d = dict(zip(agents, obs, strict=True))
         rew_d = dict(zip(agents, rewards.tolist(), strict=True))
         if done:

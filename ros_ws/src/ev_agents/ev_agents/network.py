@@ -1,0 +1,216 @@
+"""The shared EV policy network: a Gaussian actor-critic MLP (paper Sec. V.A.3).
+
+The actor outputs a Gaussian in raw space u ∈ R³ with mean Tanh(·) ∈ (−1, 1) and std
+Softplus(·) + 1e-3. Env actions are u clipped to [−1, 1], then a_fr = (u_fr + 1)/2 ∈ [0, 1];
+a_p, a_q = u_p, u_q. Clipping (not a tanh squash of the sample) keeps the Gaussian log-prob of u
+exact for PPO; the ratio is computed on u. Observations are normalised by running moments kept
+in the state_dict (``RunningNorm``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from torch import nn
+
+from .dispatch import ACTION_DIM, ACTION_HIGH, ACTION_LOW
+from .observation import OBS_LAYOUT, check_obs
+
+ACTION_LAYOUT: tuple[str, ...] = ("a_fr", "a_p", "a_q")
+TORCH_THREADS_ENV = "TSODSO_TORCH_THREADS"
+# One intra-op thread: the network is small, and on a loaded 2-core machine torch's default of
+# one thread per core made a PPO update over this environment about 100x slower.
+DEFAULT_TORCH_THREADS = 1
+HIDDEN_SIZES: tuple[int, int] = (400, 300)
+MIN_STD = 1e-3
+INIT_STD = 0.5
+OBS_CLIP = 10.0
+
+
+class Policy(Protocol):
+    """What an EV host needs: batched actions in the env boxes."""
+
+    obs_layout: tuple[str, ...]
+
+    def act(
+        self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None
+    ) -> np.ndarray: ...
+
+
+def raw_to_env_actions(raw: np.ndarray) -> np.ndarray:
+    """Raw Gaussian actions u (n, 3) → env boxes: clip to [−1, 1], a_fr = (u_fr + 1)/2."""
+    u = np.clip(np.asarray(raw, dtype=float), -1.0, 1.0)
+    out = u.copy()
+    out[:, 0] = 0.5 * (u[:, 0] + 1.0)
+    return np.clip(out, ACTION_LOW, ACTION_HIGH)
+
+
+class RunningNorm(nn.Module):
+    """Running mean/variance of observations (buffers, so they are saved in the state_dict)."""
+
+    def __init__(self, dim: int, clip: float = OBS_CLIP, eps: float = 1e-8) -> None:
+        super().__init__()
+        self.clip, self.eps = clip, eps
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: np.ndarray | torch.Tensor) -> None:
+        """Merge a batch (m, dim) into the running moments (Chan et al. parallel update)."""
+        b = torch.as_tensor(np.asarray(x), dtype=torch.float64)
+        if b.ndim != 2 or b.shape[1] != self.mean.shape[0] or b.shape[0] == 0:
+            raise ValueError(f"update needs a batch (m>0, {self.mean.shape[0]}), got {b.shape}")
+        m = float(b.shape[0])
+        b_mean, b_var = b.mean(0), b.var(0, unbiased=False)
+        n = float(self.count)
+        tot = n + m
+        delta = b_mean - self.mean
+        self.mean += delta * (m / tot)
+        self.var.copy_((self.var * n + b_var * m + delta.pow(2) * n * m / tot) / tot)
+        self.count.fill_(tot)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if float(self.count) == 0.0:  # no statistics yet: identity
+            return x
+        z = (x.double() - self.mean) / torch.sqrt(self.var + self.eps)
+        return z.clamp(-self.clip, self.clip).to(x.dtype)
+
+
+def _mlp(sizes: Sequence[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers += [nn.Linear(sizes[i], sizes[i + 1]), nn.Tanh()]
+    return nn.Sequential(*layers)
+
+
+def set_torch_threads(n: int | None = None) -> int:
+    """Set torch's intra-op threads: ``n`` if > 0, else ``$TSODSO_TORCH_THREADS``, else 1.
+
+    Every entry point that runs torch (EV hosts, trainer, benchmarks) calls this first.
+    """
+    if n is None or n <= 0:
+        raw = os.environ.get(TORCH_THREADS_ENV, "")
+        try:
+            n = int(raw) if raw else DEFAULT_TORCH_THREADS
+        except ValueError:
+            raise ValueError(
+                f"{TORCH_THREADS_ENV}={raw!r} is not an integer: set it to a thread count, e.g. 1"
+            ) from None
+        n = max(n, 1)
+    torch.set_num_threads(int(n))
+    return int(n)
+
+
+@dataclass(frozen=True)
+class PolicyStep:
+    """One batched policy call for training: env actions, raw samples, log-probs, values."""
+
+    actions: np.ndarray  # (n, 3) in the env boxes
+    raw_actions: np.ndarray  # (n, 3) Gaussian samples u
+    log_prob: np.ndarray  # (n,) log π(u|o), summed over the 3 dims
+    value: np.ndarray  # (n,) critic V(o)
+
+
+class ActorCritic(nn.Module):
+    """Gaussian actor (Tanh mean, Softplus std) and critic, both MLPs with hidden 400 and 300.
+
+    Hidden activations are Tanh (the paper names none; Tanh is the usual PPO choice). Weights are
+    orthogonally initialised from a seeded ``torch.Generator`` (gain √2 hidden, 0.01 actor heads,
+    1 critic head).
+    """
+
+    def __init__(
+        self,
+        obs_layout: Sequence[str] = OBS_LAYOUT,
+        hidden_sizes: Sequence[int] = HIDDEN_SIZES,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        self.obs_layout = tuple(obs_layout)
+        self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
+        if not self.obs_layout or len(set(self.obs_layout)) != len(self.obs_layout):
+            raise ValueError("obs_layout must be a non-empty list of distinct feature names")
+        if not self.hidden_sizes or min(self.hidden_sizes) < 1:
+            raise ValueError("hidden_sizes must be positive layer widths, e.g. (400, 300)")
+        self.obs_dim, self.act_dim = len(self.obs_layout), ACTION_DIM
+        self.metadata: dict[str, Any] = {}
+        sizes = (self.obs_dim, *self.hidden_sizes)
+        self.obs_norm = RunningNorm(self.obs_dim)
+        self.actor_body = _mlp(sizes)
+        self.mean_head = nn.Linear(sizes[-1], self.act_dim)
+        self.std_head = nn.Linear(sizes[-1], self.act_dim)
+        self.critic = nn.Sequential(_mlp(sizes), nn.Linear(sizes[-1], 1))
+        self._init_weights(seed)
+
+    @torch.no_grad()
+    def _init_weights(self, seed: int) -> None:
+        g = torch.Generator().manual_seed(int(seed))
+        for mod in [*self.actor_body, *self.critic[0]]:
+            if isinstance(mod, nn.Linear):
+                nn.init.orthogonal_(mod.weight, gain=math.sqrt(2.0), generator=g)
+                nn.init.zeros_(mod.bias)
+        for head, gain in ((self.mean_head, 0.01), (self.std_head, 0.01), (self.critic[1], 1.0)):
+            nn.init.orthogonal_(head.weight, gain=gain, generator=g)
+            nn.init.zeros_(head.bias)
+        self.std_head.bias.fill_(math.log(math.expm1(INIT_STD - MIN_STD)))  # softplus⁻¹
+
+    def actor(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mean, std) of the Gaussian policy for raw (unnormalised) observations."""
+        h = self.actor_body(self.obs_norm(obs))
+        return torch.tanh(self.mean_head(h)), nn.functional.softplus(self.std_head(h)) + MIN_STD
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """Critic V(o), shape (n,)."""
+        return self.critic(self.obs_norm(obs)).squeeze(-1)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(mean, std, value) for a batch of raw (unnormalised) observations."""
+        mean, std = self.actor(obs)
+        return mean, std, self.value(obs)
+
+    def evaluate(
+        self, obs: torch.Tensor, raw_actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(log π(u|o), entropy, V(o)) with gradients, for the PPO loss."""
+        mean, std, value = self(obs)
+        dist = torch.distributions.Normal(mean, std)
+        return dist.log_prob(raw_actions).sum(-1), dist.entropy().sum(-1), value
+
+    def _sample(
+        self, o: torch.Tensor, generator: torch.Generator | None, deterministic: bool
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        mean, std = self.actor(o)
+        if deterministic:
+            return mean, mean, std
+        if generator is None:
+            raise ValueError("stochastic act needs a seeded torch.Generator (generator=...)")
+        u = mean + std * torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        return u, mean, std
+
+    @torch.inference_mode()
+    def step(
+        self, obs: np.ndarray, generator: torch.Generator | None, deterministic: bool = False
+    ) -> PolicyStep:
+        """Sample (or take the mean) for all EVs at once, with log-probs and values (training)."""
+        o = torch.from_numpy(check_obs(obs, self.obs_dim))
+        u, mean, std = self._sample(o, generator, deterministic)
+        logp = torch.distributions.Normal(mean, std).log_prob(u).sum(-1)
+        raw = u.double().numpy()
+        value = self.value(o).double().numpy()
+        return PolicyStep(raw_to_env_actions(raw), raw, logp.double().numpy(), value)
+
+    @torch.inference_mode()
+    def act(
+        self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None
+    ) -> np.ndarray:
+        """Actions (n, 3) in the env boxes for observations (n, obs_dim); actor only."""
+        o = torch.from_numpy(check_obs(obs, self.obs_dim))
+        u, _, _ = self._sample(o, generator, deterministic)
+        return raw_to_env_actions(u.double().numpy())

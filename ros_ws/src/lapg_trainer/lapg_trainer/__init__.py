@@ -1,0 +1,1 @@
+"""Learning: PPO, the LAPG lazy-aggregation rule (LA-DPPO), DPPO, independent PPO, the trainer."""

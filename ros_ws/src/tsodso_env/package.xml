@@ -1,0 +1,16 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>tsodso_env</name>
+  <version>0.1.0</version>
+  <description>The training/evaluation environment: the PettingZoo ParallelEnv over TSO, DSO and EVs.</description>
+  <maintainer email="maintainers@tsodso.org">tsodso maintainers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>tsodso_core</exec_depend>
+  <exec_depend>dso_node</exec_depend>
+  <exec_depend>tso_node</exec_depend>
+  <exec_depend>ev_agents</exec_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

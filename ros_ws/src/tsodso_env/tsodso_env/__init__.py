@@ -1,0 +1,1 @@
+"""The environment that composes TSO, DSO and EVs for training and evaluation (pure, no rclpy)."""
