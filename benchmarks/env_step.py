@@ -33,11 +33,10 @@ import sys
 import time
 from pathlib import Path
 
+import _paths  # noqa: F401  (the workspace's packages on sys.path)
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for _pkg in ("tsodso_core", "dso_node", "tso_node", "ev_agents"):
-    sys.path.insert(0, str(ROOT / "ros_ws" / "src" / _pkg))
 
 from ev_agents.dispatch import ACTION_DIM, ACTION_HIGH, ACTION_LOW  # noqa: E402
 from tso_node.schedules import DayAheadProvider  # noqa: E402

@@ -14,15 +14,13 @@ import argparse
 import datetime as dt
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
+import _paths  # the workspace's packages on sys.path
+
+_paths.add_tests("tso")  # the seeded synthetic fleet of the TSO tests
 REPO = Path(__file__).resolve().parents[1]
-for p in ("ros_ws/src/tso_node", "ros_ws/src/tsodso_core", "ros_ws/src/ev_agents"):
-    sys.path.insert(0, str(REPO / p))
-sys.path.insert(0, str(REPO / "ros_ws/src/dso_node"))  # the scenario's checks import it
-sys.path.insert(0, str(REPO / "tests/tso"))
 
 import numpy as np  # noqa: E402
 from tso_synthetic_fleet import synthetic_forecast  # noqa: E402  (seeded synthetic fleet)

@@ -17,18 +17,17 @@ import argparse
 import datetime as dt
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
+import _paths  # noqa: F401  (the workspace's packages on sys.path)
+
 REPO = Path(__file__).resolve().parents[1]
-for p in ("tso_node", "tsodso_core", "ev_agents", "dso_node"):
-    sys.path.insert(0, str(REPO / "ros_ws/src" / p))
 
 import yaml  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from tso_node.case import load_tso_case  # noqa: E402
+from tso_node.case import TsoCase, load_tso_case  # noqa: E402
 from tso_node.day_ahead import DayAheadPlanner  # noqa: E402
 from tso_node.fcuc import (  # noqa: E402
     CommitmentTimeoutError,
@@ -39,17 +38,19 @@ from tso_node.security import precheck_day  # noqa: E402
 from tsodso_core.scenario import load_scenario  # noqa: E402
 
 
-def verdict(planner: DayAheadPlanner, day: dt.date, args: argparse.Namespace) -> dict:
+def verdict(
+    planner: DayAheadPlanner, case: TsoCase, day: dt.date, args: argparse.Namespace
+) -> dict:
     """One day's outcome: feasible / infeasible (family, period) / timeout, and the time."""
     fc = planner.forecast(day)
     t0 = time.perf_counter()
     out: dict = {"day": day.isoformat()}
     try:
         if args.precheck_only:
-            precheck_day(planner.case, fc, day)
+            precheck_day(case, fc, day)
         else:
             solve_day_ahead(
-                planner.case,
+                case,
                 fc,
                 day,
                 time_limit_s=args.time_limit,
@@ -88,13 +89,14 @@ def main() -> None:
         if not sep or not key:
             ap.error(f"--case-set {item!r}: write KEY=VALUE, e.g. demand.peak_mw=12000")
         overrides[key] = yaml.safe_load(value)
+    case = planner.case
     if overrides:
-        planner.case = load_tso_case(planner.scenario["tso"]["case"], overrides)
+        case = load_tso_case(planner.scenario["tso"]["case"], overrides)
     first = dt.date.fromisoformat(args.first)
     days = [first + dt.timedelta(i) for i in range(args.days)]
     if days[-1].year != first.year:
         ap.error("the profiles cover one year (2016): lower --days or move --first")
-    rows = [verdict(planner, d, args) for d in tqdm(days, unit="day", desc="FC-UC")]
+    rows = [verdict(planner, case, d, args) for d in tqdm(days, unit="day", desc="FC-UC")]
     bad = [r for r in rows if r["verdict"] != "feasible"]
     print(f"{'day':12s} {'verdict':11s} {'period':>6s}  family")
     for r in bad:

@@ -15,5 +15,6 @@
   <exec_depend>tsodso_env</exec_depend>
   <export>
     <build_type>ament_python</build_type>
+    <tsodso_scenario module="lapg_trainer.scenario_section"/>
   </export>
 </package>

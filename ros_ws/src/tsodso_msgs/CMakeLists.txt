@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/GridState.msg"
   "msg/EvDispatch.msg"
   "msg/PolicyParameters.msg"
+  "msg/LapgReport.msg"
   "srv/SolveDayAhead.srv"
   "srv/SimulateContingency.srv"
   "srv/LoadPolicy.srv"

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from tso_node.case import TsoCase
 from tso_node.fcuc import DayAheadResult
 from tso_node.schedules import DayAheadProvider
 from tsodso_core.ev_forecast import EvFleetForecast
@@ -54,6 +55,11 @@ class DayAheadPlanner:
             )
             self._provider_opts = opts
         return self._provider
+
+    @property
+    def case(self) -> TsoCase:
+        """The TSO case the provider solves (loaded from ``tso.case``)."""
+        return self.provider.case
 
     def forecast(self, day: dt.date) -> EvFleetForecast:
         """The fleet's plug-in pattern and limits on ``day`` (the same draw the EV hosts use)."""

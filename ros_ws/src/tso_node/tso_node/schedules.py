@@ -66,7 +66,13 @@ CACHE_FORMAT = "tsodso-day-ahead-cache"
 CACHE_VERSION = 2  # 2: the full DayAheadResult is stored beside the day_ahead.json content
 CASE_RELATIVE_PATH = Path("config") / "cases" / "tso_6bus.yaml"
 # Modules of tso_node that do not change a schedule (everything else is hashed into the key).
-NOT_MODEL_CODE = ("node.py", "figures.py", "schedules.py", "day_ahead.py", "scenario_section.py")
+NOT_MODEL_CODE = (
+    "node.py",
+    "figures.py",
+    "schedules.py",
+    "day_ahead.py",
+    "scenario_section.py",
+)
 
 
 class ScheduleError(ValueError):

@@ -1,0 +1,72 @@
+# Training scenario of the EV policy (scripts/train): the paper's two-stage setting (Sec. V.A) of
+# ieee33_test_day.yaml -- modified 6-bus transmission network (TSO), modified IEEE 33-bus feeder
+# (DSO), 120 EVs on two charging-station groups -- with a training day and a train: section.
+# Training draws its days from January-November only (train.days, or all of them); December is
+# the test month and never used for training or for choosing hyper-parameters.
+# Every modification of the case is written here (line data is not altered). Sizes and reasons:
+# see dso_node.devices.default_setup. Demand/PV: SimBench 2016 15-min profiles (the paper used
+# Ausgrid data), case loads as each bus's peak.
+name: ieee33_train
+seed: 7
+day: 2016-03-02            # a training day (what scripts/run shows for this file)
+n_ticks: 96                # 15-minute ticks from midnight
+dso:
+  feeder: ieee33           # pandapower.networks.case33bw (Baran & Wu), 12.66 kV
+  load_scale: 1.0
+  settings:
+    v_min_pu: 0.95
+    v_max_pu: 1.05
+    v_root_pu: 1.0
+    epsilon_gd: 0.05       # price of substation kvarh relative to lambda^T (assumption)
+  pv_units:                # about 43 % of the 3.7 MW peak: "high PV penetration"
+    - {bus: 3, installed_kw: 500.0, inverter_kva: 550.0, profile: PV1}
+    - {bus: 14, installed_kw: 300.0, inverter_kva: 330.0, profile: PV2}
+    - {bus: 25, installed_kw: 400.0, inverter_kva: 440.0, profile: PV3}
+    - {bus: 30, installed_kw: 400.0, inverter_kva: 440.0, profile: PV4}
+  dg_units:                # a 500 kW diesel genset at bus 17 (the paper's DG bus)
+    - {name: diesel, bus: 17, p_min_kw: 0.0, p_max_kw: 500.0, s_max_kva: 625.0,
+       min_power_factor: 0.8, cost_p_gbp_per_kwh: 0.25, cost_q_gbp_per_kvarh: 0.01}
+  stations:                # the paper's two charging-station groups
+    - {name: office, kind: office, bus: 3}
+    - {name: home, kind: home, bus: 13}
+  substation_price:
+    source: tso            # the LMP of the TSO bus feeding the DSO (constant | csv | tso)
+tso:
+  enabled: true
+  case: ../cases/tso_6bus.yaml
+  time_limit_s: 30.0       # unit commitment (SCIP); the incumbent is flagged if it is reached
+  mip_gap: 0.01
+ev:
+  n_ev: 120                # the paper's 120 EVs, split evenly over the two station groups
+  fleet:
+    # Each simulated EV stands for 50 identical vehicles at the TSO: transmission bus 6 serves
+    # 50 copies of this feeder and fleet, of which the DSO simulates one (6,000 EVs, ~50 MW of
+    # FR at most, the order of the paper's 56 MW).
+    cohort_size: 50
+  hosts: per_station       # one EV host node per charging-station group
+  policy: rule:price_following
+  kappa_gbp_per_kw_h: 0.05 # penalty per kW of scheduled FR not held, per hour (eq. reward dso)
+run:
+  pacing: fast
+  dispatch_deadline_s: 5.0
+train:                     # lapg_trainer; every key and its range: lapg_trainer.scenario_section
+  algo: la-dppo            # la-dppo | dppo | ppo
+  iterations: 10000        # episodes (days), the paper's 10,000
+  seed: -1                 # -1: the scenario's seed
+  days: []                 # empty: every training day (January-November)
+  hidden_sizes: [400, 300] # paper
+  actor_lr: 0.001          # paper
+  critic_lr: 0.0001        # paper
+  gamma: 0.99              # paper
+  clip_epsilon: 0.2        # paper
+  gae_lambda: 0.95
+  epochs: 1                # one gradient exchange per iteration: agents x iterations rounds
+  minibatches: 1
+  entropy_coef: 0.0
+  reward_scale: 100.0
+  lapg_d: 10
+  lapg_xi: 0.1
+  lapg_sigma2: -1.0        # negative: estimated each iteration (lapg_trainer.lapg)
+  threshold_basis: gradient
+  max_staleness: 2
+  checkpoint_every: 100

@@ -1,0 +1,233 @@
+"""Per-agent gradients of each agent's own PPO loss, all agents in one batched computation.
+
+Agent i's loss is ``ppo.actor_loss`` + ``ppo.critic_loss`` on its own trajectory only (the
+L_i of eq. drl_obj, its critic part of eq. critic train). Its gradient is the
+∇̂^{N,T}_θ L_i(θ^k) that Algorithm 1 (algorithm:gmappo) uploads, or whose innovation it uploads.
+``torch.func.grad`` of that loss is ``vmap``-ed over the agent axis (no Python loop over agents):
+
+* shared policy (DPPO, LA-DPPO): the parameters are the same for every agent (``in_dims=None``);
+* stacked independent policies (PPO): each agent has its own parameters (``in_dims=0``).
+
+Actor and critic parameters are disjoint, so one gradient of actor + critic loss gives the
+actor gradient of the actor loss and the critic gradient of the critic loss.
+
+Flat vectors follow ``ev_agents.checkpoint.parameter_layout`` (``named_parameters`` order: the
+wire order of PolicyParameters.msg and UploadInnovation.srv). In it the actor's tensors
+(actor_body, mean_head, std_head) come first, then the critic's, so the flat gradient is
+``[actor | critic]`` and can be sent as it is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import partial
+
+import torch
+from torch.func import functional_call, grad, vmap
+
+from ev_agents.checkpoint import parameter_layout
+from ev_agents.network import ActorCritic
+
+from . import ppo
+
+ACTOR_PREFIXES = ("actor_body.", "mean_head.", "std_head.")
+CRITIC_PREFIX = "critic."
+
+
+def is_actor(name: str) -> bool:
+    """Whether a parameter name belongs to the actor (θ) rather than the critic (φ)."""
+    return name.startswith(ACTOR_PREFIXES)
+
+
+@dataclass(frozen=True)
+class FlatLayout:
+    """The wire order of a policy's trainable tensors, split into actor then critic."""
+
+    names: tuple[str, ...]
+    shapes: tuple[tuple[int, ...], ...]
+    n_actor: int  # values of the actor's tensors (the first n_actor of the flat vector)
+    n_critic: int
+
+    @classmethod
+    def of(cls, policy: ActorCritic) -> FlatLayout:
+        layout = parameter_layout(policy)
+        names = tuple(n for n, _ in layout)
+        shapes = tuple(tuple(s) for _, s in layout)
+        kinds = [is_actor(n) for n in names]
+        if kinds != sorted(kinds, reverse=True) or not all(
+            k or n.startswith(CRITIC_PREFIX) for n, k in zip(names, kinds, strict=True)
+        ):
+            raise ValueError(f"parameter order {names} is not [actor | critic]; wire order broke")
+        sizes = [_numel(s) for s in shapes]
+        n_actor = sum(sz for sz, k in zip(sizes, kinds, strict=True) if k)
+        return cls(names, shapes, n_actor, sum(sizes) - n_actor)
+
+    @property
+    def n_params(self) -> int:
+        return self.n_actor + self.n_critic
+
+    def flatten(self, tensors: Mapping[str, torch.Tensor], batch_dims: int = 0) -> torch.Tensor:
+        """Concatenate named tensors (with ``batch_dims`` leading dims) in wire order."""
+        parts = []
+        for name in self.names:
+            t = tensors[name]
+            parts.append(t.reshape(*t.shape[:batch_dims], -1))
+        return torch.cat(parts, dim=batch_dims)
+
+    def unflatten(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Split a flat vector (or (..., P) batch) back into named tensors of the layout."""
+        sizes = [_numel(s) for s in self.shapes]
+        pieces = torch.split(flat, sizes, dim=-1)
+        lead = flat.shape[:-1]
+        return {
+            n: p.reshape(*lead, *s) for n, s, p in zip(self.names, self.shapes, pieces, strict=True)
+        }
+
+
+def _numel(shape: Sequence[int]) -> int:
+    out = 1
+    for s in shape:
+        out *= int(s)
+    return out
+
+
+@dataclass(frozen=True)
+class Batch:
+    """One exchange's data of every agent, all (n, T_b, ...) float32 tensors.
+
+    ``obs`` is already normalised (the policy's running norm of the rollout); ``raw_actions`` are
+    the Gaussian samples u; ``old_log_prob`` from the rollout; ``advantages`` and ``returns``
+    (R̂) in scaled reward units; ``mask`` is 1 on decision ticks (EV plugged in).
+    """
+
+    obs: torch.Tensor
+    raw_actions: torch.Tensor
+    old_log_prob: torch.Tensor
+    advantages: torch.Tensor
+    returns: torch.Tensor
+    mask: torch.Tensor
+
+    def select(self, ticks: torch.Tensor) -> Batch:
+        """The same agents on a subset of ticks (a minibatch along the day)."""
+        return Batch(*(t[:, ticks] for t in self.as_tuple()))
+
+    def select_agents(self, n_first: int) -> Batch:
+        """The first ``n_first`` agents (all of them if there are fewer)."""
+        return Batch(*(t[:n_first] for t in self.as_tuple()))
+
+    def as_tuple(self) -> tuple[torch.Tensor, ...]:
+        return (
+            self.obs,
+            self.raw_actions,
+            self.old_log_prob,
+            self.advantages,
+            self.returns,
+            self.mask,
+        )
+
+
+def identity_norm_buffers(policy: ActorCritic) -> dict[str, torch.Tensor]:
+    """Buffers that turn the policy's RunningNorm into the identity (count 0).
+
+    Observations are normalised once before the gradient pass (``policy.obs_norm`` for a shared
+    policy, :func:`normalise` per agent for stacked ones); inside the functional call the norm
+    must then be a no-op.
+    """
+    return {
+        name: torch.zeros_like(b) if name.endswith("count") else b.clone()
+        for name, b in policy.named_buffers()
+    }
+
+
+def normalise(
+    obs: torch.Tensor,
+    mean: torch.Tensor,
+    var: torch.Tensor,
+    count: torch.Tensor,
+    clip: float,
+    eps: float,
+) -> torch.Tensor:
+    """``RunningNorm.forward`` with per-agent moments: obs (n, T, d), mean/var (n, d), count (n,).
+
+    Agents whose count is 0 see raw observations (as RunningNorm without statistics).
+    """
+    z = (obs.double() - mean[:, None, :]) / torch.sqrt(var[:, None, :] + eps)
+    z = z.clamp(-clip, clip).to(obs.dtype)
+    fresh = (count == 0)[:, None, None]
+    return torch.where(fresh, obs, z)
+
+
+def _agent_loss(
+    model: ActorCritic,
+    buffers: Mapping[str, torch.Tensor],
+    clip_epsilon: float,
+    entropy_coef: float,
+    params: Mapping[str, torch.Tensor],
+    obs: torch.Tensor,
+    raw: torch.Tensor,
+    old_logp: torch.Tensor,
+    adv: torch.Tensor,
+    ret: torch.Tensor,
+    mask: torch.Tensor,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Actor + critic loss of one agent's trajectory (T, ...), with its parts as aux."""
+    mean, std, value = functional_call(model, (params, buffers), (obs,))
+    dist = torch.distributions.Normal(mean, std)
+    logp = dist.log_prob(raw).sum(-1)
+    ent = dist.entropy().sum(-1)
+    a = ppo.actor_loss(logp, old_logp, adv, ent, mask, clip_epsilon, entropy_coef)
+    c = ppo.critic_loss(value, ret)
+    aux = {"actor_loss": a.loss, "critic_loss": c, "entropy": a.entropy}
+    return a.loss + c, aux
+
+
+@dataclass(frozen=True)
+class AgentGradients:
+    """Per-agent gradients and loss parts (all leading dim n)."""
+
+    grads: dict[str, torch.Tensor]  # name -> (n, *shape)
+    actor_loss: torch.Tensor  # (n,)
+    critic_loss: torch.Tensor  # (n,)
+    entropy: torch.Tensor  # (n,)
+
+
+def per_agent_gradients(
+    model: ActorCritic,
+    params: Mapping[str, torch.Tensor],
+    batch: Batch,
+    clip_epsilon: float,
+    entropy_coef: float,
+    stacked: bool = False,
+) -> AgentGradients:
+    """∇ of every agent's own loss in one ``vmap(grad(...))`` over the agent axis.
+
+    ``params`` are the shared policy's tensors (``stacked=False``) or stacked per-agent tensors
+    (n, *shape) (``stacked=True``). ``model`` gives the architecture (its own weights unused).
+    """
+    buffers = identity_norm_buffers(model)
+    loss = partial(_agent_loss, model, buffers, clip_epsilon, entropy_coef)
+    fn = vmap(grad(loss, has_aux=True), in_dims=(0 if stacked else None, 0, 0, 0, 0, 0, 0))
+    detached = {k: v.detach() for k, v in params.items()}
+    grads, aux = fn(detached, *batch.as_tuple())
+    return AgentGradients(grads, aux["actor_loss"], aux["critic_loss"], aux["entropy"])
+
+
+def flat_agent_gradients(
+    layout: FlatLayout, g: AgentGradients
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(actor (n, P_actor), critic (n, P_critic)) flat float32 gradients in wire order."""
+    flat = layout.flatten(g.grads, batch_dims=1).to(torch.float32)
+    return flat[:, : layout.n_actor], flat[:, layout.n_actor :]
+
+
+def evaluate_stacked(
+    model: ActorCritic, params: Mapping[str, torch.Tensor], obs: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(mean, std, value) of stacked per-agent policies on pre-normalised obs (n, m, d)."""
+    buffers = identity_norm_buffers(model)
+
+    def one(p: Mapping[str, torch.Tensor], o: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return functional_call(model, (p, buffers), (o,))
+
+    return vmap(one)(params, obs)

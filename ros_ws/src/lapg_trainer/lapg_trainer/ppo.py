@@ -1,0 +1,110 @@
+"""PPO math of the paper (Sec. IV.C–D), batched over agents: tensors are (n_agents, T).
+
+* :func:`gae` — the generalised advantage Λ̂ of eqs. mappo advantage and mappo value function.
+* :func:`reward_to_go` — R̂_t = Σ_{h ≥ t} γ^{h−t} r_h, the critic target of eq. critic train.
+* :func:`actor_loss` — minus the clipped surrogate of eq. mappo clip policy (ratio of eq. mappo
+  probability), minus the entropy bonus, per agent.
+* :func:`critic_loss` — the mean squared error of eq. critic train, per agent.
+
+Each agent's loss is an average over the day's T ticks (the E_t of eqs. drl_obj and mappo clip
+policy; eq. actor train writes a sum over t, which is T times the same and only rescales the
+gradient). The day is the horizon: the value after the last tick is 0, so δ_{T−1} = r_{T−1} −
+V(o_{T−1}), also for scenarios shorter than 96 ticks (their horizon is n_ticks).
+
+Ticks on which an EV is not plugged in carry no decision (the environment ignores the action),
+so their terms of the actor loss are masked out (``mask``); they still count in the 1/T and in
+the critic loss. This removes pure noise from the policy gradient and nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+def gae(rewards: np.ndarray, values: np.ndarray, gamma: float, lam: float) -> np.ndarray:
+    """Λ̂ (n, T) of eqs. mappo advantage and mappo value function, with V(o_T) = 0.
+
+    The paper prints Λ̂_t = δ_t + (γλ)δ_{t+1} + … + (γλ)^{T−t+1}δ_{T−1}; the last exponent of
+    that sum is T−1−t (one per step from t to T−1), the usual GAE recursion
+    Λ̂_t = δ_t + γλ Λ̂_{t+1}, which is what is computed here.
+    """
+    r = np.asarray(rewards, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    if r.shape != v.shape or r.ndim != 2:
+        raise ValueError(f"rewards and values must both be (n, T), got {r.shape} and {v.shape}")
+    next_v = np.concatenate([v[:, 1:], np.zeros((v.shape[0], 1))], axis=1)
+    delta = r + gamma * next_v - v  # eq. mappo value function
+    adv = np.zeros_like(delta)
+    running = np.zeros(r.shape[0])
+    for t in range(r.shape[1] - 1, -1, -1):
+        running = delta[:, t] + gamma * lam * running
+        adv[:, t] = running
+    return adv
+
+
+def reward_to_go(rewards: np.ndarray, gamma: float) -> np.ndarray:
+    """R̂_t = Σ_{h=t}^{T−1} γ^{h−t} r_h (n, T): the discounted reward-to-go of Sec. IV.D."""
+    r = np.asarray(rewards, dtype=np.float64)
+    out = np.zeros_like(r)
+    running = np.zeros(r.shape[0])
+    for t in range(r.shape[1] - 1, -1, -1):
+        running = r[:, t] + gamma * running
+        out[:, t] = running
+    return out
+
+
+@dataclass(frozen=True)
+class ActorTerms:
+    """Per-agent parts of the actor loss (each (n,) or () for one agent)."""
+
+    loss: torch.Tensor  # −surrogate − c·entropy: what is minimised
+    surrogate: torch.Tensor  # eq. mappo clip policy, averaged over t
+    entropy: torch.Tensor  # mean entropy of the decision ticks' policy, per tick of the day
+
+
+def actor_loss(
+    log_prob: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    entropy: torch.Tensor,
+    mask: torch.Tensor,
+    clip_epsilon: float,
+    entropy_coef: float,
+) -> ActorTerms:
+    """−L (eq. mappo clip policy) − c·H per agent; inputs (..., T), reduced over the last axis.
+
+    ζ = π_θ(a|o)/π_θold(a|o) (eq. mappo probability) from log-probabilities; the min of ζΛ̂ and
+    clip(ζ, 1−ε, 1+ε)Λ̂, masked to decision ticks, averaged over the T ticks.
+    """
+    ratio = torch.exp(log_prob - old_log_prob)
+    clipped = torch.clamp(ratio, 1.0 - clip_epsilon, 1.0 + clip_epsilon)
+    surr = torch.minimum(ratio * advantages, clipped * advantages)
+    surrogate = (surr * mask).mean(-1)
+    ent = (entropy * mask).mean(-1)
+    return ActorTerms(-surrogate - entropy_coef * ent, surrogate, ent)
+
+
+def critic_loss(values: torch.Tensor, returns: torch.Tensor) -> torch.Tensor:
+    """(1/T) Σ_t (V_φ(o_t) − R̂_t)² per agent (eq. critic train, one trajectory)."""
+    return (values - returns).pow(2).mean(-1)
+
+
+def diagnostics(
+    log_prob: torch.Tensor, old_log_prob: torch.Tensor, mask: torch.Tensor, clip_epsilon: float
+) -> tuple[float, float]:
+    """(approximate KL(π_old‖π), clip fraction) over the decision ticks of all agents.
+
+    KL is the unbiased estimator E[(ζ − 1) − log ζ] (Schulman's "k3", as CleanRL logs it);
+    the clip fraction is the share of decision ticks with |ζ − 1| > ε.
+    """
+    m = mask.bool()
+    if not bool(m.any()):
+        return 0.0, 0.0
+    logr = (log_prob - old_log_prob)[m]
+    ratio = torch.exp(logr)
+    kl = ((ratio - 1.0) - logr).mean()
+    frac = ((ratio - 1.0).abs() > clip_epsilon).double().mean()
+    return float(kl), float(frac)
