@@ -377,6 +377,7 @@ class DayAheadProvider:
             ).encode()
         ).hexdigest()
         self._memory: OrderedDict[str, DayAheadResult] = OrderedDict()
+        self._schedules: dict[str, tuple[DayAheadResult, DaySchedule]] = {}
         self._memory_size = int(memory_cache_size)
         self.n_solves = 0
         self.n_disk_loads = 0
@@ -431,9 +432,15 @@ class DayAheadProvider:
         fc = forecast_window(forecast, n_periods, first_period)
         key = self.key(forecast, day, n_periods, first_period)
         result = self.result(forecast, day, n_periods, first_period)
+        memo = self._schedules.get(key)
+        if memo is not None and memo[0] is result and memo[1].agent_ids == fc.agent_ids:
+            return memo[1]  # the same result as last time: its schedule, without re-reading it
         path = self.cache_file(key, day)
         stored = path if path.is_file() else None  # None: the cache could not be written
-        return DaySchedule.from_json_dict(result.to_json_dict(), fc.agent_ids, key, stored)
+        sched = DaySchedule.from_json_dict(result.to_json_dict(), fc.agent_ids, key, stored)
+        self._schedules = {k: v for k, v in self._schedules.items() if k in self._memory}
+        self._schedules[key] = (result, sched)
+        return sched
 
     def result(
         self,
