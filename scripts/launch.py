@@ -21,6 +21,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_SCENARIO = REPO / "config" / "scenarios" / "default.yaml"
 PROGRESS = re.compile(r"\btick (\d+)/(\d+)\b")
+TRAIN_PROGRESS = re.compile(r"\biteration (\d+)/(\d+):")
 
 
 def _import_path() -> None:
@@ -46,6 +47,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         nargs="?",
         default=str(DEFAULT_SCENARIO),
         help="scenario YAML (default: config/scenarios/default.yaml)",
+    )
+    parser.add_argument(
+        "--mode",
+        choices=("run", "train"),
+        default="run",
+        help="run: one day (default); train: LA-DPPO/DPPO through the live graph "
+        "(TSO, DSO, learning EV hosts and the lapg_trainer node)",
+    )
+    parser.add_argument(
+        "--iterations", type=int, help="train mode: iterations (= --set train.iterations=N)"
+    )
+    parser.add_argument(
+        "--algo", choices=("la-dppo", "dppo"), help="train mode: = --set train.algo=..."
     )
     parser.add_argument(
         "--dry-run",
@@ -94,6 +108,8 @@ def overrides_from(args: argparse.Namespace) -> dict:
         ("run.real_time_factor", args.rtf),
         ("name", args.name),
         ("run.out_dir", args.out_dir),
+        ("train.iterations", getattr(args, "iterations", None)),
+        ("train.algo", getattr(args, "algo", None)),
     ):
         if value is not None:
             out[key] = value
@@ -128,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         scenario = load_scenario(args.scenario, overrides_from(args))
-        check_plan(scenario)  # e.g. the hosts' starting policy, before any node starts
+        check_plan(scenario, args.mode)  # e.g. the hosts' starting policy, before any start
     except (ScenarioError, PlanError) as exc:
         print(f"launch.py: error: {exc}", file=sys.stderr)
         return 2
@@ -142,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         run_dir = new_run_dir(out_dir, scenario["name"])
         params_dir = run_dir / "params"
     config_path = run_dir / "config.yaml"
-    specs = plan_nodes(scenario, run_dir, config_path)
+    specs = plan_nodes(scenario, run_dir, config_path, args.mode)
     supervisor = Supervisor(specs, params_dir, grace_sigint_s=args.grace_s)
     if args.dry_run:
         for spec, cmd, params in supervisor.commands():
@@ -151,15 +167,17 @@ def main(argv: list[str] | None = None) -> int:
             print(params.read_text())
         return 0
     config_path.write_text(dump_scenario(scenario))
-    return supervise(supervisor, run_dir, scenario, args.verbose)
+    return supervise(supervisor, run_dir, scenario, args.verbose, args.mode)
 
 
-def supervise(supervisor, run_dir: Path, scenario: dict, verbose: bool) -> int:
+def supervise(supervisor, run_dir: Path, scenario: dict, verbose: bool, mode: str = "run") -> int:
     from tqdm import tqdm
 
+    train = mode == "train"
+    progress, progress_node = (TRAIN_PROGRESS, "lapg_trainer") if train else (PROGRESS, "dso_node")
     bar = tqdm(
-        total=scenario["n_ticks"],
-        unit="tick",
+        total=scenario["train"]["iterations"] if train else scenario["n_ticks"],
+        unit="iteration" if train else "tick",
         desc=scenario["name"],
         file=sys.stderr,
         dynamic_ncols=True,
@@ -167,7 +185,9 @@ def supervise(supervisor, run_dir: Path, scenario: dict, verbose: bool) -> int:
     )
 
     def on_line(name: str, line: str) -> None:
-        match = PROGRESS.search(line) if name == "dso_node" else None
+        match = progress.search(line) if name == progress_node else None
+        if train and name == "dso_node" and PROGRESS.search(line) and not verbose:
+            return
         if match:
             bar.n = int(match.group(1))
             bar.refresh()
@@ -186,7 +206,7 @@ def supervise(supervisor, run_dir: Path, scenario: dict, verbose: bool) -> int:
             print(f"  [{outcome.failed_node}] {line}", file=sys.stderr)
     elif outcome.exit_code != 0:
         print(f"launch.py: {outcome.message}; every node was shut down", file=sys.stderr)
-    if not outcome.failed_node:
+    if not outcome.failed_node and not train:
         finalize(run_dir, scenario)
         print_summary(run_dir)
     print(run_dir)

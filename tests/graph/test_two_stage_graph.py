@@ -268,7 +268,7 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
     # The run folder: day_ahead.json, ev.csv rows for every dispatched tick, the report.
     run_dir = run.run_dir()
     day = json.loads((run_dir / "day_ahead.json").read_text())
-    assert len(day["periods"]) == 96 and len(day["ev_agent_ids"]) == 24
+    assert len(day["periods"]) == N_TICKS and len(day["ev_agent_ids"]) == 24  # the horizon
     ev = pd.read_csv(run_dir / "ev.csv")
     assert set(ev["ev_id"]) == set(day["ev_agent_ids"]) and len(ev["ev_id"].unique()) == 24
     assert (ev.groupby("tick")["ev_id"].count() <= 24).all()

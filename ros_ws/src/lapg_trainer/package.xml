@@ -7,6 +7,7 @@
   <maintainer email="maintainers@tsodso.org">tsodso maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>tsodso_msgs</exec_depend>
   <exec_depend>tsodso_core</exec_depend>
   <exec_depend>dso_node</exec_depend>

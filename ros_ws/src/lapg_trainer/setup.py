@@ -18,4 +18,10 @@ setup(
     maintainer_email="maintainers@tsodso.org",
     description="tsodso: see package.xml",
     license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "lapg_trainer = lapg_trainer.node:main",
+            "lapg_edge = lapg_trainer.edge_node:main",
+        ]
+    },
 )

@@ -33,7 +33,8 @@ from tsodso_core.clock import TICK_S, tick_time
 from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
-from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
+from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState, PolicyParameters
+from tsodso_msgs.srv import SolveDayAhead
 
 # name -> (type, default, description)
 CLOCK_REPEAT_S = 0.25  # while waiting for dispatch, /clock of the tick is repeated this often
@@ -84,6 +85,23 @@ PARAMETERS = {
         30.0,
         "longest wait for those subscribers",
     ),
+    "train_mode": (
+        ParameterType.PARAMETER_BOOL,
+        False,
+        "training through the graph: run the day of every /lapg/policy iteration until the "
+        "trainer's last",
+    ),
+    "episode_start_wait_s": (
+        ParameterType.PARAMETER_DOUBLE,
+        5.0,
+        "train mode: wall seconds tick 0 of an iteration waits for the hosts (they rebuild "
+        "their day first); later ticks wait dispatch_deadline_s",
+    ),
+    "tso_solve_timeout_s": (
+        ParameterType.PARAMETER_DOUBLE,
+        300.0,
+        "train mode: longest wait for /tso/solve_day_ahead of an iteration's day",
+    ),
 }
 
 
@@ -110,14 +128,22 @@ class DsoNode(Node):
         self.state_pub = self.create_publisher(GridState, "/dso/grid_state", QOS_STREAM)
         self.create_subscription(EvDispatch, "/ev/dispatch", self._on_dispatch, QOS_STREAM)
         self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
+        self.policy_msg: PolicyParameters | None = None
+        if p["train_mode"]:
+            self.create_subscription(PolicyParameters, "/lapg/policy", self._on_policy, QOS_LATCHED)
         self.run_dir = Path(p["run_dir"]) if p["run_dir"] else None
         self.ticks_csv = None
-        if self.run_dir is not None:
+        if self.run_dir is not None and not p["train_mode"]:  # train mode: no per-day files
             self.ticks_csv = CsvAppender(self.run_dir / "ticks.csv", TICK_COLUMNS)
 
     # --- callbacks --------------------------------------------------------------------------
     def _on_dispatch(self, msg: EvDispatch) -> None:
+        if msg.header.stamp.sec != self._stamp(int(msg.tick)).sec:
+            return  # a dispatch of another day (an earlier training episode): never settled
         self.dispatch.setdefault(int(msg.tick), {})[msg.host] = msg
+
+    def _on_policy(self, msg: PolicyParameters) -> None:
+        self.policy_msg = msg
 
     def _on_schedule(self, msg: DayAheadSchedule) -> None:
         self.schedule = msg
@@ -129,12 +155,74 @@ class DsoNode(Node):
         self._wait_for_subscribers(executor)
         self._wait_for_hosts(executor)
         prices = self.prices if self.prices is not None else self._tso_prices(executor)
+        self._run_ticks(executor, prices)
+        self.write_summary(complete=True)
+
+    def run_training(self, executor: SingleThreadedExecutor) -> int:
+        """Train mode: the day of each new θ^k on /lapg/policy, until the trainer's last.
+
+        Each iteration's day-ahead schedule comes from /tso/solve_day_ahead (the TSO's cache
+        makes a day solved before cheap); the ticks then run in lockstep as in ``run_day``.
+        Returns the number of episodes run.
+        """
+        self._wait_for_subscribers(executor)
+        self._wait_for_hosts(executor)
+        client = self.create_client(SolveDayAhead, "/tso/solve_day_ahead")
+        done_key: tuple[int, str] | None = None
+        episodes = 0
+        while True:
+            while self.policy_msg is None or self._policy_key() == done_key:
+                executor.spin_once(timeout_sec=0.05)
+            msg = self.policy_msg
+            done_key = self._policy_key()
+            if msg.iteration >= msg.n_iterations:
+                self.get_logger().info(f"training over after {msg.n_iterations} iterations")
+                return episodes
+            day = dt.date.fromisoformat(msg.day)
+            sched = self._solve_day(executor, client, day)
+            self.model = DsoDay({**self.scenario, "day": day})
+            self.dispatch.clear()
+            prices = tso_price_gbp_per_kwh(
+                np.asarray(sched.lmp_gbp_per_mwh),
+                len(sched.bus_names),
+                int(sched.dso_bus_index),
+                self.model.n_ticks,
+            )
+            self.get_logger().info(f"iteration {msg.iteration}: the day {day}")
+            # The environment's reset solves tick 0 without EVs first (the hosts' observation
+            # of tick 0); the same first solve here leaves the solver as the environment's, so
+            # the day's prices match the offline trainer's to the last bit.
+            self.model.solve_tick(0, float(prices[0]))
+            self._run_ticks(executor, prices)
+            episodes += 1
+
+    def _policy_key(self) -> tuple[int, str]:
+        return int(self.policy_msg.iteration), str(self.policy_msg.policy_sha256)
+
+    def _solve_day(self, executor: SingleThreadedExecutor, client, day: dt.date):
+        timeout = float(self.p["tso_solve_timeout_s"])
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise PriceError("train mode needs the TSO node's /tso/solve_day_ahead service")
+        future = client.call_async(SolveDayAhead.Request(day=day.isoformat()))
+        deadline = time.monotonic() + timeout
+        while not future.done() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        if not future.done() or not future.result().success:
+            why = future.result().message if future.done() else f"no answer in {timeout} s"
+            raise PriceError(f"the TSO could not schedule {day}: {why}")
+        return future.result().schedule
+
+    def _run_ticks(self, executor: SingleThreadedExecutor, prices: np.ndarray) -> None:
+        """Every tick of ``self.model``'s day in lockstep: clock, dispatch, solve, publish."""
         n = self.model.n_ticks
         start_wall = time.monotonic()
         tick_wall_s = TICK_S / self.p["real_time_factor"]
         for tick in range(n):
             self._publish_clock(tick)
-            ev_p, ev_q, missing = self._collect_dispatch(tick, executor)
+            wait_s = float(self.p["dispatch_deadline_s"])
+            if tick == 0 and self.p["train_mode"]:
+                wait_s = max(wait_s, float(self.p["episode_start_wait_s"]))
+            ev_p, ev_q, missing = self._collect_dispatch(tick, executor, wait_s)
             result = self.model.solve_tick(tick, float(prices[tick]), ev_p, ev_q)
             self.model.summary.add(tick, result, missing)
             self.state_pub.publish(self._grid_state(tick, result, float(prices[tick]), missing))
@@ -149,7 +237,6 @@ class DsoNode(Node):
                 self._spin_until(executor, start_wall + (tick + 1) * tick_wall_s)
             else:
                 executor.spin_once(timeout_sec=0.0)
-        self.write_summary(complete=True)
 
     def _wait_for_subscribers(self, executor: SingleThreadedExecutor) -> None:
         want = int(self.p["wait_for_subscribers"])
@@ -190,14 +277,14 @@ class DsoNode(Node):
         )
 
     def _collect_dispatch(
-        self, tick: int, executor: SingleThreadedExecutor
+        self, tick: int, executor: SingleThreadedExecutor, wait_s: float
     ) -> tuple[np.ndarray, np.ndarray, int]:
         """Per-bus EV P and Q of this tick; hosts missing at the deadline count as idle."""
         n_bus = self.model.feeder.n_bus
         ev_p, ev_q = np.zeros(n_bus), np.zeros(n_bus)
         if not self.hosts:
             return ev_p, ev_q, 0
-        deadline = time.monotonic() + float(self.p["dispatch_deadline_s"])
+        deadline = time.monotonic() + wait_s
         repeat_at = time.monotonic() + CLOCK_REPEAT_S
         while time.monotonic() < deadline and len(
             self.dispatch.get(tick, {}).keys() & set(self.hosts)
@@ -307,8 +394,11 @@ def main(args: list[str] | None = None) -> int:
         node = DsoNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        node.run_day(executor)
-        node.get_logger().info("day complete")
+        if node.p["train_mode"]:
+            node.run_training(executor)
+        else:
+            node.run_day(executor)
+            node.get_logger().info("day complete")
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 130
         if node is not None:

@@ -67,8 +67,15 @@ class RunningNorm(nn.Module):
         b = torch.as_tensor(np.asarray(x), dtype=torch.float64)
         if b.ndim != 2 or b.shape[1] != self.mean.shape[0] or b.shape[0] == 0:
             raise ValueError(f"update needs a batch (m>0, {self.mean.shape[0]}), got {b.shape}")
-        m = float(b.shape[0])
-        b_mean, b_var = b.mean(0), b.var(0, unbiased=False)
+        self.merge(float(b.shape[0]), b.mean(0), b.var(0, unbiased=False))
+
+    @torch.no_grad()
+    def merge(self, m: float, b_mean: torch.Tensor, b_var: torch.Tensor) -> None:
+        """Merge the moments (count, mean, population variance) of a batch seen elsewhere."""
+        if m <= 0:
+            return
+        b_mean = torch.as_tensor(b_mean, dtype=torch.float64)
+        b_var = torch.as_tensor(b_var, dtype=torch.float64)
         n = float(self.count)
         tot = n + m
         delta = b_mean - self.mean

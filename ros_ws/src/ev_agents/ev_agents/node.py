@@ -22,6 +22,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from dso_node.day import tso_price_gbp_per_kwh
+from ev_agents.dispatch import Dispatch, RewardBreakdown
 from ev_agents.host import (
     EV_COLUMNS,
     EvHost,
@@ -151,7 +152,8 @@ class EvHostNode(Node):
         self.host.start(None if prices is None else float(prices[0]))
         self._day_prices = prices
         self._prime(self.policy)
-        self.pub = self.create_publisher(EvDispatch, "/ev/dispatch", QOS_STREAM)
+        if self.pub is None:
+            self.pub = self.create_publisher(EvDispatch, "/ev/dispatch", QOS_STREAM)
         self.ready = True
         self.get_logger().info(
             f"ready: {self.host.n} EVs at buses "
@@ -188,7 +190,7 @@ class EvHostNode(Node):
             self.policy, self.policy_sha, self.policy_spec = self.pending_policy
             self.pending_policy = None
             self.get_logger().info(f"tick {tick}: policy {self.policy_sha[:12]} is live")
-        d = self.host.act(self.policy, self.generator)
+        d = self._dispatch_for_tick(tick)
         h = self.host
         out = EvDispatch(
             tick=tick,
@@ -204,6 +206,13 @@ class EvHostNode(Node):
         out.energy_kwh = h.fleet_day.energy_kwh.copy()
         self.pub.publish(out)
 
+    def _dispatch_for_tick(self, tick: int) -> Dispatch:
+        """The live policy's mapped actions of this tick (a learning host samples instead)."""
+        return self.host.act(self.policy, self.generator)
+
+    def _on_settled(self, tick: int, d: Dispatch, rw: RewardBreakdown) -> None:
+        """Hook after a tick is settled (a learning host records the reward here)."""
+
     def _on_grid_state(self, msg: GridState) -> None:
         if not self.ready:
             return
@@ -212,6 +221,7 @@ class EvHostNode(Node):
             return
         tick = self.host.tick
         d, rw, energy = self.host.settle(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
+        self._on_settled(tick, d, rw)
         if self.run_dir is not None:
             self.ev_csv.write_rows(self.host.rows(tick, d, rw, energy, self.policy_sha))
             write_json(

@@ -54,6 +54,7 @@ import torch
 from torch.func import functional_call, stack_module_state
 
 from ev_agents.network import ActorCritic, PolicyStep, raw_to_env_actions
+from ev_agents.observation import check_obs
 
 from . import ppo
 from .config import TrainConfig
@@ -127,6 +128,29 @@ def make_batch(episode: Episode, obs_n: torch.Tensor, cfg: TrainConfig) -> Batch
     )
 
 
+def normalised_obs(policy: ActorCritic, obs: np.ndarray) -> torch.Tensor:
+    """Observations (n, T, d) through the policy's running normalisation (as at θ^k)."""
+    n, t, d = obs.shape
+    with torch.no_grad():
+        z = policy.obs_norm(torch.from_numpy(obs.reshape(n * t, d)))
+    return z.reshape(n, t, d)
+
+
+def episode_gradients(
+    policy: ActorCritic,
+    params: Mapping[str, torch.Tensor],
+    layout: FlatLayout,
+    episode: Episode,
+    cfg: TrainConfig,
+) -> tuple[torch.Tensor, torch.Tensor, AgentGradients]:
+    """Each agent's actor and critic gradient (n, P) of its own trajectory: the agent side of
+    one exchange, the same computation offline and in an EV host of the live graph."""
+    batch = make_batch(episode, normalised_obs(policy, episode.obs), cfg)
+    g = per_agent_gradients(policy, params, batch, cfg.clip_epsilon, cfg.entropy_coef)
+    ga, gc = flat_agent_gradients(layout, g)
+    return ga, gc, g
+
+
 def exchange_ticks(n_ticks: int, cfg: TrainConfig, rng: np.random.Generator) -> list[torch.Tensor]:
     """Tick indices of every exchange: ``epochs`` passes of ``minibatches`` slices of the day."""
     if cfg.epochs == 1 and cfg.minibatches == 1:
@@ -177,17 +201,15 @@ class SharedLearner:
 
     def act(self, obs: np.ndarray) -> PolicyStep:
         """Stochastic actions of all EVs with θ^k (the rollout's policy)."""
-        return self.policy.step(obs, self.generator, deterministic=False)
+        noise = torch.randn((obs.shape[0], 3), generator=self.generator, dtype=torch.float32)
+        return step_with_noise(self.policy, obs, noise)
 
     def act_deterministic(self, obs: np.ndarray) -> PolicyStep:
         """The mean actions (evaluation); draws nothing from the training generator."""
         return self.policy.step(obs, None, deterministic=True)
 
     def _normalised(self, obs: np.ndarray) -> torch.Tensor:
-        n, t, d = obs.shape
-        with torch.no_grad():
-            z = self.policy.obs_norm(torch.from_numpy(obs.reshape(n * t, d)))
-        return z.reshape(n, t, d)
+        return normalised_obs(self.policy, obs)
 
     def update(self, episode: Episode) -> UpdateStats:
         """Gradients, selection, aggregation and Adam step(s); then the observation norm."""
@@ -254,6 +276,20 @@ class SharedLearner:
         self.agents.load_state_dict(state["agents"])
         self.generator.set_state(state["generator"])
         self.mb_rng.bit_generator.state = state["mb_rng"]
+
+
+@torch.inference_mode()
+def step_with_noise(policy: ActorCritic, obs: np.ndarray, noise: torch.Tensor) -> PolicyStep:
+    """u = mean + std · noise for every agent (noise (n, 3) standard normal), with log π(u|o)
+    and V(o): the sampling of ``ActorCritic.step`` with the noise given, so an EV host can use
+    its agents' rows of the fleet's draw."""
+    o = torch.from_numpy(check_obs(obs, policy.obs_dim))
+    mean, std = policy.actor(o)
+    u = mean + std * noise.to(mean.dtype)
+    logp = torch.distributions.Normal(mean, std).log_prob(u).sum(-1)
+    raw = u.double().numpy()
+    value = policy.value(o).double().numpy()
+    return PolicyStep(raw_to_env_actions(raw), raw, logp.double().numpy(), value)
 
 
 def episode_generator(seed: int, iteration: int) -> torch.Generator:

@@ -141,6 +141,13 @@ TRAIN_SECTION = section(
         min=1,
         max=10_000_000,
     ),
+    upload_deadline_s=Field(
+        float,
+        "training through the graph: wall seconds after an episode's last tick that the "
+        "trainer waits for the hosts' reports; a host later than that counts as skipped",
+        default=10.0,
+        min=0.0,
+    ),
 )
 
 

@@ -73,7 +73,9 @@ class DayAheadPlanner:
         fleet's mobility model (tsodso_core.fleet), so "end >= initial" cannot hold for them.
         """
         day = day or self.scenario["day"]
-        return self.provider.result(self.forecast(day), day)
+        # The scenario's horizon (n_ticks periods from midnight), as the environment solves it:
+        # one problem, one cache entry, for the node and the environment.
+        return self.provider.result(self.forecast(day), day, int(self.scenario["n_ticks"]))
 
 
 def message_fields(result: DayAheadResult, scenario_name: str) -> dict[str, Any]:

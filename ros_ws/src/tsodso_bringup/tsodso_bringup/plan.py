@@ -18,8 +18,20 @@ class PlanError(ValueError):
     """The scenario cannot be launched as it stands; the message says why and what to change."""
 
 
-def check_plan(scenario: dict[str, Any]) -> None:
-    """Check what would make nodes fail after start: the EV hosts' starting policy."""
+def check_plan(scenario: dict[str, Any], mode: str = "run") -> None:
+    """Check what would make nodes fail after start: the EV hosts' starting policy, and in
+    train mode the TSO, the fleet and the algorithm the live trainer needs."""
+    if mode == "train":
+        if not scenario["tso"]["enabled"]:
+            raise PlanError("--mode train needs the TSO: set tso.enabled: true")
+        if scenario["ev"]["n_ev"] < 1:
+            raise PlanError("--mode train needs EV agents: set ev.n_ev")
+        train = scenario["train"]
+        if train["algo"] not in ("la-dppo", "dppo") or train["epochs"] != 1:
+            raise PlanError(
+                "key 'train.algo': the live graph trains la-dppo or dppo with train.epochs = 1 "
+                "(independent PPO trains offline: scripts/train --algo ppo)"
+            )
     ev = scenario["ev"]
     if ev["n_ev"] == 0:
         return
@@ -32,8 +44,16 @@ def check_plan(scenario: dict[str, Any]) -> None:
         ) from None
 
 
-def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> list[NodeSpec]:
-    """The scenario's nodes; every node reads the resolved ``config_path`` and ``run_dir``."""
+def plan_nodes(
+    scenario: dict[str, Any], run_dir: Path, config_path: Path, mode: str = "run"
+) -> list[NodeSpec]:
+    """The scenario's nodes; every node reads the resolved ``config_path`` and ``run_dir``.
+
+    ``mode="train"``: the same TSO, DSO and hosts, with the DSO running the day of every
+    iteration, learning hosts (``lapg_trainer.edge_node``) and the ``lapg_trainer`` node, which
+    ends the run. Per-day files (ticks.csv, ev.csv, day_ahead.json) are not written then.
+    """
+    train = mode == "train"
     common = {"use_sim_time": True, "scenario": str(config_path), "run_dir": str(run_dir)}
     run = scenario["run"]
     dso = NodeSpec(
@@ -52,15 +72,35 @@ def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> li
             "wait_for_subscribers_s": run["wait_for_subscribers_s"],
         },
         required=True,
-        ends_run=True,
+        ends_run=not train,
     )
-    nodes = [dso, *_ev_hosts(scenario, common)]
+    dso.parameters["train_mode"] = train
+    host_common = {**common, "run_dir": ""} if train else common
+    module = "lapg_trainer.edge_node" if train else "ev_agents.node"
+    nodes = [dso, *_ev_hosts(scenario, host_common, module)]
     # The DSO waits each tick for the launched hosts and for any started outside the launcher.
     hosts = [n.name for n in nodes[1:]] + [str(h) for h in run["external_hosts"]]
     dso.parameters["expected_hosts"] = ",".join(hosts)
+    if train:
+        nodes.append(
+            NodeSpec(
+                name="lapg_trainer",
+                module="lapg_trainer.node",
+                # wall-clock timers: the trainer paces the episodes, /clock follows it
+                parameters={
+                    **common,
+                    "use_sim_time": False,
+                    "expected_hosts": ",".join(hosts),
+                    "upload_deadline_s": float(scenario["train"]["upload_deadline_s"]),
+                },
+                required=True,
+                ends_run=True,
+            )
+        )
     if scenario["tso"]["enabled"]:
+        tso_params = {**common, "run_dir": ""} if train else dict(common)
         tso = NodeSpec(
-            name="tso_node", module="tso_node.node", parameters=dict(common), required=True
+            name="tso_node", module="tso_node.node", parameters=tso_params, required=True
         )
         # The DSO joins once the schedule is latched on /tso/day_ahead (tso_node.node.PUBLISHED).
         dso.start_after = ("tso_node", "published /tso/day_ahead")
@@ -68,7 +108,9 @@ def plan_nodes(scenario: dict[str, Any], run_dir: Path, config_path: Path) -> li
     return nodes
 
 
-def _ev_hosts(scenario: dict[str, Any], common: dict[str, Any]) -> list[NodeSpec]:
+def _ev_hosts(
+    scenario: dict[str, Any], common: dict[str, Any], module: str = "ev_agents.node"
+) -> list[NodeSpec]:
     """EV host nodes: one per charging-station group (or per EV); optional, so a dead host
     leaves the run going (the DSO treats its EVs as idle until it rejoins)."""
     ev = scenario["ev"]
@@ -80,7 +122,7 @@ def _ev_hosts(scenario: dict[str, Any], common: dict[str, Any]) -> list[NodeSpec
         return [
             NodeSpec(
                 name=f"ev_host_{s}",
-                module="ev_agents.node",
+                module=module,
                 parameters={**base, "stations": s},
                 required=False,
             )
@@ -90,7 +132,7 @@ def _ev_hosts(scenario: dict[str, Any], common: dict[str, Any]) -> list[NodeSpec
     return [
         NodeSpec(
             name=f"ev_host_{ev_id}",
-            module="ev_agents.node",
+            module=module,
             parameters={**base, "stations": ",".join(stations), "ev_ids": ev_id},
             required=False,
         )

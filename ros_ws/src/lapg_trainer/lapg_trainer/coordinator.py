@@ -1,0 +1,163 @@
+"""The trainer's side of LA-DPPO / DPPO through the live graph (pure; ``node.py`` wraps it).
+
+Per iteration k (Algorithm 1): draw the day (the offline trainer's seeded day generator),
+publish θ^k with the selection threshold, collect the innovations the hosts upload and one
+report per host, then ∇^k = ∇^{k−1} + Σ innovations (``lapg.LapgServer``), one Adam step, and
+the hosts' observation moments merged into the running normalisation. The innovations are
+summed in the fleet's agent order whatever order they arrived in, so the result equals the
+offline trainer's (``algos.SharedLearner``) up to float rounding of the merged moments.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import io
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ev_agents.checkpoint import flatten_parameters, state_dict_sha256
+from ev_agents.network import ActorCritic
+from tsodso_core.runfolder import atomic_write_bytes
+
+from .config import TrainConfig
+from .grads import FlatLayout
+from .lapg import LapgServer
+
+CHECKPOINT_FORMAT = "tsodso-lapg-graph-trainer"
+
+
+@dataclass
+class IterationLog:
+    """What arrived for one iteration (the metrics row of the graph trainer)."""
+
+    iteration: int
+    day: str
+    uploads: dict[str, tuple[np.ndarray, bool]] = field(default_factory=dict)  # id -> (v, forced)
+    upload_bytes: int = 0
+    reports: dict[str, Any] = field(default_factory=dict)  # host -> LapgReport fields
+    report_bytes: int = 0
+    reward_gbp: float = 0.0
+
+
+class Coordinator:
+    """θ, the LAPG server, the day draws and the iteration counter of a graph run."""
+
+    def __init__(
+        self,
+        obs_layout: Sequence[str],
+        agent_ids: Sequence[str],
+        cfg: TrainConfig,
+        days: Sequence[dt.date],
+    ) -> None:
+        if cfg.algo not in ("la-dppo", "dppo"):
+            raise ValueError(f"the graph trainer runs la-dppo or dppo, not {cfg.algo!r}")
+        if not days:
+            raise ValueError("the graph trainer needs at least one training day")
+        self.cfg = cfg
+        self.agent_ids = tuple(agent_ids)
+        self.index = {a: i for i, a in enumerate(self.agent_ids)}
+        self.days = list(days)
+        self.policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=cfg.seed)
+        self.params = dict(self.policy.named_parameters())
+        self.layout = FlatLayout.of(self.policy)
+        self.server = LapgServer(
+            self.params,
+            self.layout,
+            len(self.agent_ids),
+            cfg.lapg(),
+            cfg.actor_lr,
+            cfg.critic_lr,
+            cfg.adam_eps,
+        )
+        self.day_rng = np.random.default_rng([cfg.seed, 3])  # as the offline Trainer
+        self.iteration = 0
+        self.day: dt.date | None = None
+
+    # ---------------------------------------------------------------- one iteration
+    def next_day(self) -> dt.date:
+        """The day of iteration k (drawn once per iteration, as offline)."""
+        self.day = self.days[int(self.day_rng.integers(len(self.days)))]
+        return self.day
+
+    def broadcast(self) -> dict[str, Any]:
+        """The fields of PolicyParameters for θ^k."""
+        on = self.policy.obs_norm
+        layout = [(n, tuple(p.shape)) for n, p in self.policy.named_parameters()]
+        return {
+            "iteration": self.iteration,
+            "n_iterations": self.cfg.iterations,
+            "algo": self.cfg.algo,
+            "day": self.day.isoformat() if self.day else "",
+            "seed": self.cfg.seed,
+            "policy_sha256": state_dict_sha256(self.policy.state_dict()),
+            "tensor_names": [n for n, _ in layout],
+            "tensor_ndim": [len(s) for _, s in layout],
+            "tensor_shape": [int(d) for _, s in layout for d in s],
+            "parameters": flatten_parameters(self.policy),
+            "obs_norm_mean": on.mean.numpy().copy(),
+            "obs_norm_var": on.var.numpy().copy(),
+            "obs_norm_count": float(on.count),
+            "selection_threshold": self.server.threshold(),
+            "max_staleness": self.cfg.max_staleness,
+        }
+
+    def apply(self, log: IterationLog) -> dict[str, float]:
+        """Aggregate the uploads (in agent order), step, merge the observation moments."""
+        n_a = self.layout.n_actor
+        rows = sorted(log.uploads.items(), key=lambda kv: self.index[kv[0]])
+        if rows:
+            mat = torch.as_tensor(np.stack([v for _, (v, _) in rows]).astype(np.float32))
+            self.server.receive(mat[:, :n_a].contiguous(), mat[:, n_a:].contiguous())
+        threshold = self.server.threshold()
+        info = self.server.step()
+        for host in sorted(log.reports):
+            r = log.reports[host]
+            self.policy.obs_norm.merge(
+                float(r["obs_count"]),
+                torch.as_tensor(np.asarray(r["obs_mean"])),
+                torch.as_tensor(np.asarray(r["obs_var"])),
+            )
+        self.iteration += 1
+        forced = sum(1 for _, (_, f) in rows if f)
+        reported = {a for r in log.reports.values() for a in r["skipped_agent_ids"]}
+        return {
+            "iteration": self.iteration,
+            "uploads": len(rows),
+            "forced": forced,
+            "skipped": len(self.agent_ids) - len(rows),
+            "skipped_reported": len(reported),
+            "hosts_reported": len(log.reports),
+            "upload_bytes": log.upload_bytes,
+            "report_bytes": log.report_bytes,
+            "threshold": threshold,
+            "aggregate_sq_norm": info.aggregate_sq_norm,
+            "episode_reward_gbp": log.reward_gbp,
+        }
+
+    # ---------------------------------------------------------------- checkpoints
+    def save(self, path: Path) -> Path:
+        blob = {
+            "format": CHECKPOINT_FORMAT,
+            "iteration": self.iteration,
+            "config": self.cfg.to_dict(),
+            "policy": {k: v.clone() for k, v in self.policy.state_dict().items()},
+            "server": self.server.state_dict(),
+            "day_rng": self.day_rng.bit_generator.state,
+        }
+        buf = io.BytesIO()
+        torch.save(blob, buf)
+        return atomic_write_bytes(path, buf.getvalue())
+
+    def load(self, path: Path) -> None:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        if blob.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path} is not a graph trainer checkpoint")
+        self.policy.load_state_dict(blob["policy"])
+        self.server.load_state_dict(blob["server"])
+        self.day_rng.bit_generator.state = blob["day_rng"]
+        self.iteration = int(blob["iteration"])

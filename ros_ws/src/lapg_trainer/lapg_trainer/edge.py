@@ -1,0 +1,154 @@
+"""The learning side of one EV host in the live graph (Algorithm 1, lines 4–19, at the edge).
+
+Pure (no rclpy): ``edge_node.py`` wraps it. A host runs its agents' episode with θ^k (from
+``/lapg/policy``), keeps their trajectories, computes each agent's gradient from its own
+trajectory (``algos.episode_gradients``, the offline trainer's computation), and holds the
+agents' LAPG memories (``lapg.LapgAgents``): the trainer never sees them. Actions use the
+fleet's noise of iteration k (``algos.episode_generator``), this host's rows only, so a host
+acts exactly as the offline trainer's agents do.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ev_agents.checkpoint import load_flat_parameters, state_dict_sha256
+from ev_agents.network import ActorCritic, PolicyStep
+
+from .algos import episode_generator, episode_gradients, step_with_noise
+from .config import TrainConfig
+from .grads import FlatLayout
+from .lapg import LapgAgents, Selection
+from .rollout import Episode
+
+
+class EdgeError(ValueError):
+    """Parameters from the trainer that this host cannot use; the message says why."""
+
+
+@dataclass(frozen=True)
+class EdgeResult:
+    """One episode's outcome at the host: the selection and what the report carries."""
+
+    selection: Selection
+    actor_grads: torch.Tensor  # (n, P_actor)
+    critic_grads: torch.Tensor  # (n, P_critic)
+    n_samples: int  # transitions per agent
+    obs_count: float
+    obs_mean: np.ndarray
+    obs_var: np.ndarray
+    reward_gbp: float
+
+
+class EdgeLearner:
+    """θ^k, the host's agents' trajectories, their gradients and LAPG memories."""
+
+    def __init__(
+        self,
+        obs_layout: Sequence[str],
+        cfg: TrainConfig,
+        fleet_index: Sequence[int],
+        n_fleet: int,
+        groups: Sequence[int],
+    ) -> None:
+        if cfg.algo not in ("la-dppo", "dppo") or cfg.epochs != 1 or cfg.minibatches != 1:
+            raise EdgeError(
+                "training through the graph runs la-dppo or dppo with one gradient exchange "
+                "per iteration (train.epochs = train.minibatches = 1)"
+            )
+        self.cfg = cfg
+        self.index = torch.as_tensor(np.asarray(fleet_index, dtype=np.int64))
+        self.n_fleet = int(n_fleet)
+        self.policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=0)
+        self.params = dict(self.policy.named_parameters())
+        self.layout = FlatLayout.of(self.policy)
+        self.agents = LapgAgents(len(self.index), self.layout, cfg.lapg(), groups)
+        self.iteration = -1
+        self.threshold = 0.0
+        self.day = ""
+        self.sha = ""
+        self._generator: torch.Generator | None = None
+        self._cols: dict[str, list[np.ndarray]] = {}
+
+    @property
+    def n(self) -> int:
+        return int(self.index.numel())
+
+    def begin(
+        self,
+        iteration: int,
+        day: str,
+        seed: int,
+        parameters: Sequence[float] | np.ndarray,
+        norm: tuple[Sequence[float], Sequence[float], float],
+        threshold: float,
+    ) -> None:
+        """Take θ^k (flat, wire order) and its observation norm; start the episode of ``day``."""
+        try:
+            load_flat_parameters(self.policy, parameters)
+        except ValueError as exc:
+            raise EdgeError(f"the trainer's θ^{iteration} does not fit this host: {exc}") from None
+        mean, var, count = norm
+        on = self.policy.obs_norm
+        if len(mean) != on.mean.numel() or len(var) != on.var.numel():
+            raise EdgeError("the trainer's observation norm has another observation layout")
+        with torch.no_grad():
+            on.mean.copy_(torch.as_tensor(np.asarray(mean, dtype=np.float64)))
+            on.var.copy_(torch.as_tensor(np.asarray(var, dtype=np.float64)))
+            on.count.fill_(float(count))
+        self.iteration, self.day, self.threshold = int(iteration), str(day), float(threshold)
+        self.sha = state_dict_sha256(self.policy.state_dict())
+        self._generator = episode_generator(int(seed), int(iteration))
+        self._cols = {k: [] for k in ("o", "u", "lp", "v", "r", "c")}
+
+    def act(self, obs: np.ndarray) -> PolicyStep:
+        """This tick's stochastic actions: the fleet's noise draw, this host's rows."""
+        if self._generator is None:
+            raise RuntimeError("act() before begin(): no θ^k yet")
+        noise = torch.randn((self.n_fleet, 3), generator=self._generator, dtype=torch.float32)
+        step = step_with_noise(self.policy, obs, noise[self.index])
+        self._cols["o"].append(np.asarray(obs, dtype=np.float32))
+        self._cols["u"].append(step.raw_actions)
+        self._cols["lp"].append(step.log_prob)
+        self._cols["v"].append(step.value)
+        return step
+
+    def settled(self, rewards_gbp: np.ndarray, connected: np.ndarray) -> None:
+        """The tick's rewards (eq. reward dso) and plug-in state, once the DSO settled it."""
+        self._cols["r"].append(np.asarray(rewards_gbp, dtype=np.float64))
+        self._cols["c"].append(np.asarray(connected, dtype=bool))
+
+    @property
+    def n_settled(self) -> int:
+        return len(self._cols.get("r", ()))
+
+    def episode(self) -> Episode:
+        if not self._cols or not self._cols["r"] or len(self._cols["o"]) != len(self._cols["r"]):
+            raise RuntimeError("the episode has no complete ticks to learn from")
+        st = {k: np.stack(v, axis=1) for k, v in self._cols.items()}
+        return Episode(self.day, st["o"], st["u"], st["lp"], st["v"], st["r"], st["c"], 0.0, 0.0)
+
+    def finish(self) -> EdgeResult:
+        """Gradients of every agent's own trajectory and Condition 1; memories unchanged."""
+        ep = self.episode()
+        ga, gc, _ = episode_gradients(self.policy, self.params, self.layout, ep, self.cfg)
+        sel = self.agents.select(ga, gc, self.threshold)
+        flat = ep.obs.reshape(-1, ep.obs.shape[-1]).astype(np.float64)
+        return EdgeResult(
+            sel,
+            ga,
+            gc,
+            ep.n_ticks,
+            float(flat.shape[0]),
+            flat.mean(0),
+            flat.var(0),
+            float(ep.rewards_gbp.sum()),
+        )
+
+    def commit(self, result: EdgeResult) -> None:
+        """The uploads were sent: ĝ ← g for the uploaders, staleness counters advance."""
+        self.agents.commit(result.selection, result.actor_grads, result.critic_grads)

@@ -1,0 +1,183 @@
+"""A learning EV host: an ``ev_agents`` host whose agents train with the LAPG trainer.
+
+Per iteration k (``/lapg/policy``): take θ^k, run the day with it (stochastic actions, the
+fleet's noise of iteration k), then compute every agent's gradient from its own trajectory,
+keep the agents' last uploaded gradients here at the edge, and call
+``/lapg/upload_innovation`` only for the agents that pass Condition 1 (or reached the maximum
+staleness). One ``/lapg/report`` per host names the agents that skipped, so the trainer never
+waits on silence. Domain logic: :mod:`lapg_trainer.edge`; the host itself:
+:class:`ev_agents.node.EvHostNode`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import sys
+
+import numpy as np
+import torch
+from rclpy.serialization import serialize_message
+
+from ev_agents.dispatch import Dispatch, RewardBreakdown
+from ev_agents.host import EvHost, PolicyRefusedError
+from ev_agents.node import EvHostNode
+from ev_agents.observation import OBS_LAYOUT
+from tsodso_core.fleet import fleet_from_scenario
+from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, spin_node
+from tsodso_core.scenario import ScenarioError
+from tsodso_msgs.msg import DayAheadSchedule, LapgReport, PolicyParameters
+from tsodso_msgs.srv import UploadInnovation
+
+from .config import TrainConfig
+from .edge import EdgeError, EdgeLearner, EdgeResult
+
+
+class EdgeHostNode(EvHostNode):
+    """EV host + the agent side of LAPG (memories, Condition 1, uploads)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        fleet = fleet_from_scenario(self.scenario)
+        self.fleet_n = fleet.n
+        self.fleet_index = np.asarray(self.host.idx)
+        self.groups = np.asarray(fleet.station_index)[self.fleet_index]
+        self.cfg = TrainConfig.from_section(self.scenario["train"], self.scenario["seed"])
+        self.stations = [s.strip() for s in self.get_parameter("stations").value.split(",") if s]
+        self.ev_id_filter = [e for e in self.get_parameter("ev_ids").value.split(",") if e]
+        self.learner: EdgeLearner | None = None
+        self.key: tuple[int, str] | None = None
+        self.schedules: dict[str, DayAheadSchedule] = {}
+        self.upload_client = self.create_client(UploadInnovation, "/lapg/upload_innovation")
+        self.report_pub = self.create_publisher(LapgReport, "/lapg/report", QOS_STREAM)
+        self.create_subscription(PolicyParameters, "/lapg/policy", self._on_policy, QOS_LATCHED)
+
+    # --- episodes ---------------------------------------------------------------------------
+    def _on_schedule(self, msg: DayAheadSchedule) -> None:
+        self.schedules[msg.day] = msg  # a later episode of that day needs it again
+        super()._on_schedule(msg)
+
+    def _on_policy(self, msg: PolicyParameters) -> None:
+        key = (int(msg.iteration), str(msg.policy_sha256))
+        if key == self.key:
+            return
+        self.key = key
+        if msg.iteration >= msg.n_iterations:
+            self.get_logger().info(f"training over after {msg.n_iterations} iterations")
+            return
+        if self.learner is None:
+            cfg = self.cfg.replace(algo=msg.algo, max_staleness=int(msg.max_staleness))
+            self.learner = EdgeLearner(OBS_LAYOUT, cfg, self.fleet_index, self.fleet_n, self.groups)
+        try:
+            self.learner.begin(
+                msg.iteration,
+                msg.day,
+                msg.seed,
+                np.asarray(msg.parameters, dtype=np.float32),
+                (msg.obs_norm_mean, msg.obs_norm_var, msg.obs_norm_count),
+                msg.selection_threshold,
+            )
+        except EdgeError as exc:
+            self.get_logger().error(f"iteration {msg.iteration} refused: {exc}")
+            return
+        day = dt.date.fromisoformat(msg.day)
+        self.host = EvHost(
+            {**self.scenario, "day": day},
+            self.stations,
+            self.get_name(),
+            [e.strip() for e in self.ev_id_filter],
+        )
+        self.ready, self.deferred, self.pending_policy = False, None, None
+        self.policy, self.policy_sha = self.learner.policy, self.learner.sha
+        if msg.day in self.schedules:
+            super()._on_schedule(self.schedules[msg.day])
+
+    def _dispatch_for_tick(self, tick: int) -> Dispatch:
+        if self.learner is None or self.learner.iteration < 0:
+            return super()._dispatch_for_tick(tick)  # no θ yet: the starting policy
+        h = self.host
+        step = self.learner.act(h.observations())
+        h.pending = h.fleet_day.dispatch(step.actions, h.schedule.fr_scheduled_kw[h.tick])
+        return h.pending
+
+    def _on_settled(self, tick: int, d: Dispatch, rw: RewardBreakdown) -> None:
+        if self.learner is None or self.learner.iteration < 0:
+            return
+        self.learner.settled(rw.total_gbp, d.connected)
+        if tick == self.host.n_ticks - 1:
+            self._learn()
+
+    # --- the upload -------------------------------------------------------------------------
+    def _learn(self) -> None:
+        lr = self.learner
+        assert lr is not None
+        ids = self.host.ev_ids
+        if lr.n_settled != self.host.n_ticks:  # ticks missed (a restart): nothing to learn
+            self._report([], [], list(ids), 0, None)
+            return
+        res = lr.finish()
+        sel = res.selection
+        up = np.flatnonzero(sel.upload.numpy())
+        ua, uc = sel.uploads()
+        pending: dict[int, bool] = {}
+        sent_bytes = 0
+
+        def done(i: int, future) -> None:
+            reply = future.result()
+            pending[i] = bool(reply is not None and reply.accepted)
+            if len(pending) == len(up):
+                accepted = torch.zeros_like(sel.upload)
+                accepted[[j for j, ok in pending.items() if ok]] = True
+                lr.commit(
+                    dataclasses.replace(res, selection=dataclasses.replace(sel, upload=accepted))
+                )
+
+        for j, i in enumerate(up):
+            req = UploadInnovation.Request(
+                host=self.get_name(),
+                agent_id=ids[i],
+                iteration=lr.iteration,
+                innovation=np.concatenate([ua[j].numpy(), uc[j].numpy()]).astype(np.float32),
+                innovation_sq_norm=float(sel.innovation_sq_norm[i]),
+                n_samples=res.n_samples,
+                forced=bool(sel.forced[i]),
+            )
+            sent_bytes += len(serialize_message(req))
+            self.upload_client.call_async(req).add_done_callback(lambda f, i=int(i): done(i, f))
+        if not len(up):
+            lr.commit(res)
+        forced = [ids[i] for i in up if bool(sel.forced[i])]
+        skipped = [ids[i] for i in np.flatnonzero(~sel.upload.numpy())]
+        self._report([ids[i] for i in up], forced, skipped, sent_bytes, res)
+
+    def _report(
+        self,
+        uploaded: list[str],
+        forced: list[str],
+        skipped: list[str],
+        sent_bytes: int,
+        res: EdgeResult | None,
+    ) -> None:
+        msg = LapgReport(
+            host=self.get_name(),
+            iteration=self.learner.iteration if self.learner else 0,
+            uploaded_agent_ids=uploaded,
+            forced_agent_ids=forced,
+            skipped_agent_ids=skipped,
+            upload_bytes=sent_bytes,
+        )
+        if res is not None:
+            msg.obs_count = res.obs_count
+            msg.obs_mean, msg.obs_var = res.obs_mean, res.obs_var
+            msg.episode_reward_gbp = res.reward_gbp
+        self.report_pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    return spin_node(
+        "lapg_edge", EdgeHostNode, (ScenarioError, PolicyRefusedError, ValueError), args
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,241 @@
+"""The LAPG trainer node: θ^k on ``/lapg/policy``, innovations via ``/lapg/upload_innovation``.
+
+One iteration (Algorithm 1): publish θ^k with its day and the selection threshold (latched);
+the DSO runs that day with the EV hosts; each host uploads the innovations of its agents that
+pass Condition 1 and publishes one ``/lapg/report``. When every expected host has reported and
+its announced uploads have arrived — or ``upload_deadline_s`` after the day's last tick, when a
+missing host's agents count as skipped — the trainer aggregates, steps, writes a metrics row
+(bytes as serialised, wall time) and publishes θ^{k+1}. It checkpoints every
+``checkpoint_every`` iterations; restarted with the same run folder it resumes from there. After
+the last iteration it writes ``policy.pt`` and publishes a final message, so the run ends.
+Domain logic: :mod:`lapg_trainer.coordinator`.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterType
+from rclpy.node import Node
+from rclpy.serialization import serialize_message
+
+from dso_node.profiles import days_of_split
+from ev_agents.checkpoint import save_policy
+from ev_agents.network import set_torch_threads
+from ev_agents.observation import OBS_LAYOUT
+from tsodso_core.fleet import fleet_from_scenario
+from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters, spin_node
+from tsodso_core.runfolder import CsvAppender, write_json
+from tsodso_core.scenario import ScenarioError, load_scenario
+from tsodso_msgs.msg import GridState, LapgReport, PolicyParameters
+from tsodso_msgs.srv import UploadInnovation
+
+from .config import TrainConfig
+from .coordinator import Coordinator, IterationLog
+
+PARAMETERS = {
+    "scenario": (ParameterType.PARAMETER_STRING, "", "resolved scenario YAML of the run"),
+    "run_dir": (ParameterType.PARAMETER_STRING, "", "run folder (metrics.csv, checkpoints)"),
+    "expected_hosts": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "comma-separated EV host names whose report each iteration waits for",
+    ),
+    "iterations": (ParameterType.PARAMETER_INTEGER, 0, "iterations (0 = train.iterations)"),
+    "algo": (ParameterType.PARAMETER_STRING, "", "la-dppo | dppo ('' = train.algo)"),
+    "days": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "comma-separated training days YYYY-MM-DD ('' = train.days, else every training day)",
+    ),
+    "upload_deadline_s": (
+        ParameterType.PARAMETER_DOUBLE,
+        10.0,
+        "wall seconds after the day's last tick to wait for reports; later hosts count skipped",
+    ),
+    "checkpoint_every": (ParameterType.PARAMETER_INTEGER, 0, "0 = train.checkpoint_every"),
+    "torch_threads": (ParameterType.PARAMETER_INTEGER, 0, "0 = $TSODSO_TORCH_THREADS or 1"),
+}
+METRICS = (
+    "iteration",
+    "day",
+    "uploads",
+    "forced",
+    "skipped",
+    "skipped_reported",
+    "hosts_reported",
+    "upload_bytes",
+    "report_bytes",
+    "threshold",
+    "aggregate_sq_norm",
+    "episode_reward_gbp",
+    "wall_s",
+    "uploaded_agents",
+)
+
+
+def training_days(spec: str, cfg: TrainConfig) -> list[dt.date]:
+    """The trainer's days: the parameter, else ``train.days``, else January–November."""
+    names = [d.strip() for d in spec.split(",") if d.strip()] or list(cfg.days)
+    return [dt.date.fromisoformat(d) for d in names] if names else list(days_of_split("train"))
+
+
+class LapgTrainerNode(Node):
+    """Thin ROS wrapper of :class:`lapg_trainer.coordinator.Coordinator`."""
+
+    def __init__(self) -> None:
+        super().__init__("lapg_trainer")
+        p = declare_parameters(self, PARAMETERS)
+        set_torch_threads(int(p["torch_threads"]))
+        self.scenario = load_scenario(p["scenario"])
+        cfg = TrainConfig.from_section(self.scenario["train"], self.scenario["seed"])
+        changes = {"iterations": p["iterations"], "algo": p["algo"]}
+        changes["checkpoint_every"] = p["checkpoint_every"]
+        cfg = cfg.replace(**{k: v for k, v in changes.items() if v})
+        fleet = fleet_from_scenario(self.scenario)
+        self.core = Coordinator(OBS_LAYOUT, fleet.agent_ids, cfg, training_days(p["days"], cfg))
+        self.cfg = cfg
+        self.hosts = [h.strip() for h in p["expected_hosts"].split(",") if h.strip()]
+        self.deadline_s = float(p["upload_deadline_s"])
+        self.n_ticks = int(self.scenario["n_ticks"])
+        self.run_dir = Path(p["run_dir"]) if p["run_dir"] else None
+        self.metrics = None
+        if self.run_dir is not None:
+            ck = self.run_dir / "trainer_checkpoint.pt"
+            if ck.is_file():
+                self.core.load(ck)
+                self.get_logger().info(f"resumed from {ck} at iteration {self.core.iteration}")
+            self.metrics = CsvAppender(self.run_dir / "metrics.csv", METRICS)
+        self.pub = self.create_publisher(PolicyParameters, "/lapg/policy", QOS_LATCHED)
+        self.create_service(UploadInnovation, "/lapg/upload_innovation", self._on_upload)
+        self.create_subscription(LapgReport, "/lapg/report", self._on_report, QOS_STREAM)
+        self.create_subscription(GridState, "/dso/grid_state", self._on_grid_state, QOS_STREAM)
+        self.log: IterationLog | None = None
+        self.day_over_at: float | None = None
+        self.started_at = 0.0
+        self.finished = False
+        self.create_timer(0.02, self._step)
+
+    # --- callbacks --------------------------------------------------------------------------
+    def _on_upload(
+        self, req: UploadInnovation.Request, res: UploadInnovation.Response
+    ) -> UploadInnovation.Response:
+        res.iteration = self.core.iteration
+        log = self.log
+        if log is None or req.iteration != log.iteration:
+            res.accepted, res.message = False, f"iteration {req.iteration} is not the current"
+            return res
+        if req.agent_id not in self.core.index:
+            res.accepted, res.message = False, f"unknown agent {req.agent_id!r}"
+            return res
+        log.uploads[req.agent_id] = (np.asarray(req.innovation, dtype=np.float32), req.forced)
+        log.upload_bytes += len(serialize_message(req))
+        res.accepted, res.message = True, "accepted"
+        return res
+
+    def _on_report(self, msg: LapgReport) -> None:
+        if self.log is None or msg.iteration != self.log.iteration or msg.host not in self.hosts:
+            return
+        self.log.reports[msg.host] = {
+            "obs_count": msg.obs_count,
+            "obs_mean": list(msg.obs_mean),
+            "obs_var": list(msg.obs_var),
+            "skipped_agent_ids": list(msg.skipped_agent_ids),
+            "uploaded_agent_ids": list(msg.uploaded_agent_ids),
+        }
+        self.log.report_bytes += len(serialize_message(msg))
+        self.log.reward_gbp += float(msg.episode_reward_gbp)
+
+    def _on_grid_state(self, msg: GridState) -> None:
+        if self.log is not None and int(msg.tick) == self.n_ticks - 1:
+            self.day_over_at = time.monotonic()
+
+    # --- the iteration ----------------------------------------------------------------------
+    def _complete(self) -> bool:
+        log = self.log
+        assert log is not None
+        if set(self.hosts) <= set(log.reports):
+            announced = {a for r in log.reports.values() for a in r["uploaded_agent_ids"]}
+            if announced <= set(log.uploads):
+                return True
+        return (
+            self.day_over_at is not None and time.monotonic() > self.day_over_at + self.deadline_s
+        )
+
+    def _step(self) -> None:
+        if self.finished:
+            return
+        if self.log is None:
+            if self.core.iteration >= self.cfg.iterations:
+                self._finish()
+                return
+            day = self.core.next_day()
+            self.log = IterationLog(self.core.iteration, day.isoformat())
+            self.day_over_at, self.started_at = None, time.monotonic()
+            self._publish()
+            return
+        if not self._complete():
+            return
+        log = self.log
+        missing = sorted(set(self.hosts) - set(log.reports))
+        if missing:
+            self.get_logger().warning(
+                f"iteration {log.iteration}: no report from {missing} by the deadline; "
+                "their agents count as skipped"
+            )
+        row = self.core.apply(log)
+        row.update(
+            iteration=log.iteration,
+            day=log.day,
+            wall_s=round(time.monotonic() - self.started_at, 4),
+            uploaded_agents=" ".join(sorted(log.uploads, key=self.core.index.__getitem__)),
+        )
+        if self.metrics is not None:
+            self.metrics.write_rows([[row[k] for k in METRICS]])
+        self.get_logger().info(
+            f"iteration {log.iteration + 1}/{self.cfg.iterations}: {row['uploads']} uploads, "
+            f"{row['upload_bytes']} bytes, {row['wall_s']:.2f} s"
+        )
+        self.log = None
+        every = max(int(self.cfg.checkpoint_every), 1)
+        if self.run_dir is not None and self.core.iteration % every == 0:
+            self.core.save(self.run_dir / "trainer_checkpoint.pt")
+
+    def _publish(self) -> None:
+        msg = PolicyParameters()
+        for name, value in self.core.broadcast().items():
+            setattr(msg, name, value)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub.publish(msg)
+
+    def _finish(self) -> None:
+        self.finished = True
+        if self.run_dir is not None:
+            self.core.save(self.run_dir / "trainer_checkpoint.pt")
+            meta = {
+                "scenario": self.scenario["name"],
+                "training_command": f"scripts/launch.py --mode train ({self.run_dir.name})",
+                "seed": self.cfg.seed,
+                "algo": self.cfg.algo,
+                "iterations": self.core.iteration,
+                "train_config": self.cfg.to_dict(),
+                "trained_through": "the live ROS graph (lapg_trainer node)",
+            }
+            save_policy(self.run_dir / "policy.pt", self.core.policy, meta)
+            write_json(self.run_dir / "train_summary.json", {**meta, "complete": True})
+        self._publish()  # iteration == n_iterations: the DSO and the hosts stop
+        self.get_logger().info(f"training done after {self.core.iteration} iterations")
+        self.create_timer(1.0, lambda: rclpy.try_shutdown(context=self.context))
+
+
+def main(args: list[str] | None = None) -> int:
+    return spin_node("lapg_trainer", LapgTrainerNode, (ScenarioError, ValueError), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""Training through the live graph: TSO, DSO, learning EV hosts and the lapg_trainer node.
+
+ROS = offline: for a fixed seed, iterations through the graph take the same upload decisions
+and reach the same parameters (max abs difference ≤ 1e-6) as the offline trainer on the same
+days, with the day-ahead schedules the graph's TSO solved (one cache). A host killed mid-run
+misses its reports: the trainer goes on at its deadline and counts that host's agents skipped.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from graphutil import processes_mentioning, wait_until
+
+pytestmark = pytest.mark.graph
+REPO = Path(__file__).resolve().parents[2]
+SCENARIO = REPO / "config" / "scenarios" / "ieee33_train.yaml"
+DAYS = "[2016-03-02, 2016-06-07]"
+SMALL = ("--set", "n_ticks=16", "--set", "ev.n_ev=8", "--set", f"train.days={DAYS}")
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_graph_training_equals_offline(launch, tmp_path: Path, monkeypatch) -> None:
+    from ev_agents.checkpoint import load_policy
+    from lapg_trainer.config import TrainConfig
+    from lapg_trainer.train import Trainer, make_env
+    from tso_node.schedules import DayAheadProvider
+    from tsodso_core.scenario import load_scenario
+
+    monkeypatch.setenv("TSODSO_CACHE_DIR", str(tmp_path / "cache"))
+    torch.set_num_threads(1)  # as every node and the trainer CLI: float32 rounding depends on it
+    n_iter = 4
+    run = launch(str(SCENARIO), "--mode", "train", "--iterations", str(n_iter), *SMALL)
+    assert run.wait(400) == 0, run.output
+    run_dir = run.run_dir()
+    rows = _rows(run_dir / "metrics.csv")
+    assert [int(r["iteration"]) for r in rows] == list(range(n_iter))
+    assert all(int(r["hosts_reported"]) == 2 for r in rows)
+    assert all(int(r["upload_bytes"]) > 0 for r in rows if int(r["uploads"]))
+    graph = load_policy(run_dir / "policy.pt")
+
+    # The offline trainer, same resolved scenario, same days, same cached schedules.
+    scenario = load_scenario(run_dir / "config.yaml")
+    cfg = TrainConfig.from_section(scenario["train"], scenario["seed"])
+    days = [dt.date.fromisoformat(str(d)) for d in scenario["train"]["days"]]
+    provider = DayAheadProvider.from_scenario(scenario, cache_dir=tmp_path / "cache")
+    env = make_env(scenario, days, provider)
+    trainer = Trainer(scenario, cfg, tmp_path / "offline", days, env, "test", progress=False)
+    decisions: list[list[str]] = []
+    select = trainer.learner.agents.select
+
+    def recording(*args, **kw):
+        sel = select(*args, **kw)
+        ids = env.core.agent_ids
+        decisions.append([ids[i] for i in np.flatnonzero(sel.upload.numpy())])
+        return sel
+
+    trainer.learner.agents.select = recording
+    offline_days = []
+    for _ in range(n_iter):
+        offline_days.append(trainer.step()["day"])
+    assert offline_days == [r["day"] for r in rows]
+    assert decisions == [r["uploaded_agents"].split() for r in rows]
+    offline = trainer.learner.policy.state_dict()
+    worst = max(float((graph.state_dict()[k] - v).abs().max()) for k, v in offline.items())
+    assert worst <= 1e-6, worst
+    assert any(int(r["skipped"]) for r in rows)  # LAPG skipped uploads along the way
+    assert torch.equal(graph.obs_norm.count, trainer.learner.policy.obs_norm.count)
+
+
+def test_a_host_that_misses_its_reports_counts_as_skipped(
+    launch, tmp_path: Path, monkeypatch
+) -> None:
+    monkeypatch.setenv("TSODSO_CACHE_DIR", str(tmp_path / "cache"))
+    run = launch(
+        str(SCENARIO),
+        "--mode",
+        "train",
+        "--iterations",
+        "8",
+        *SMALL,
+        "--set",
+        "run.dispatch_deadline_s=0.3",
+        "--set",
+        "train.upload_deadline_s=4.0",
+    )
+    # (tick 0 of each iteration still waits run's default 5 s for hosts rebuilding their day)
+
+    def metrics_rows() -> list[dict[str, str]]:
+        path = next(run.out_dir.glob("*/metrics.csv"), None) if run.out_dir.exists() else None
+        return _rows(path) if path is not None else []
+
+    assert wait_until(
+        lambda: run.proc.poll() is not None or len(metrics_rows()) >= 2,
+        300,
+        lambda: time.sleep(0.1),
+    ), "no iterations through the graph"
+    assert run.proc.poll() is None, run.output
+    [pid] = processes_mentioning("__node:=ev_host_office")
+    os.killpg(os.getpgid(pid), signal.SIGKILL)
+    killed_after = len(metrics_rows())
+    assert run.wait(300) == 0, run.output
+    from tsodso_core.fleet import fleet_from_scenario
+    from tsodso_core.scenario import load_scenario
+
+    fleet = fleet_from_scenario(load_scenario(run.run_dir() / "config.yaml"))
+    office = {fleet.agent_ids[i] for i in fleet.station_indices("office")}
+    rows = metrics_rows()
+    assert len(rows) == 8
+    before = rows[: max(killed_after - 1, 0)]
+    assert all(int(r["hosts_reported"]) == 2 for r in before), before
+    after = rows[killed_after + 1 :]
+    assert after, "the run ended before the kill took effect"
+    for r in after:
+        assert int(r["hosts_reported"]) == 1
+        assert int(r["skipped"]) >= 4  # the office host's four agents, and maybe others
+        assert not office & set(r["uploaded_agents"].split())
