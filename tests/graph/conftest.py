@@ -101,5 +101,11 @@ def launch(tmp_path: Path) -> Iterator[Callable[..., Launch]]:
     yield start
     for run in started:
         if run.proc.poll() is None:
-            run.kill()
-            run.proc.wait()
+            # SIGINT first: the launcher then stops every node (a SIGKILL of the launcher alone
+            # would leave them running and talking in the next test's graph).
+            run.interrupt()
+            try:
+                run.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                run.kill()
+                run.proc.wait()

@@ -32,7 +32,9 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def test_graph_training_equals_offline(launch, tmp_path: Path, monkeypatch) -> None:
+def test_graph_training_equals_offline(
+    launch, ros_domain: int, tmp_path: Path, monkeypatch
+) -> None:
     from ev_agents.checkpoint import load_policy
     from lapg_trainer.config import TrainConfig
     from lapg_trainer.train import Trainer, make_env
@@ -81,7 +83,7 @@ def test_graph_training_equals_offline(launch, tmp_path: Path, monkeypatch) -> N
 
 
 def test_a_host_that_misses_its_reports_counts_as_skipped(
-    launch, tmp_path: Path, monkeypatch
+    launch, ros_domain: int, tmp_path: Path, monkeypatch
 ) -> None:
     monkeypatch.setenv("TSODSO_CACHE_DIR", str(tmp_path / "cache"))
     run = launch(

@@ -138,8 +138,8 @@ class DsoNode(Node):
 
     # --- callbacks --------------------------------------------------------------------------
     def _on_dispatch(self, msg: EvDispatch) -> None:
-        if msg.header.stamp.sec != self._stamp(int(msg.tick)).sec:
-            return  # a dispatch of another day (an earlier training episode): never settled
+        if self.p["train_mode"] and msg.header.stamp.sec != self._stamp(int(msg.tick)).sec:
+            return  # a dispatch of an earlier training episode's day: never settled
         self.dispatch.setdefault(int(msg.tick), {})[msg.host] = msg
 
     def _on_policy(self, msg: PolicyParameters) -> None:

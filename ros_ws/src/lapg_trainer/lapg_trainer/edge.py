@@ -73,6 +73,25 @@ class EdgeLearner:
         self.sha = ""
         self._generator: torch.Generator | None = None
         self._cols: dict[str, list[np.ndarray]] = {}
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """One gradient pass on a one-tick dummy episode: torch.func's first call is slow
+        (seconds), and it should not eat into the first iteration's upload deadline."""
+        n, d = self.n, self.policy.obs_dim
+        zeros = np.zeros((n, 1))
+        ep = Episode(
+            "",
+            np.zeros((n, 1, d), np.float32),
+            np.zeros((n, 1, 3)),
+            zeros,
+            zeros,
+            zeros,
+            np.ones((n, 1), bool),
+            0.0,
+            0.0,
+        )
+        episode_gradients(self.policy, self.params, self.layout, ep, self.cfg)
 
     @property
     def n(self) -> int:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import sys
+import time
 
 import numpy as np
 import torch
@@ -47,6 +48,7 @@ class EdgeHostNode(EvHostNode):
         self.ev_id_filter = [e for e in self.get_parameter("ev_ids").value.split(",") if e]
         self.learner: EdgeLearner | None = None
         self.key: tuple[int, str] | None = None
+        self.uploads: _Uploads | None = None
         self.schedules: dict[str, DayAheadSchedule] = {}
         self.upload_client = self.create_client(UploadInnovation, "/lapg/upload_innovation")
         self.report_pub = self.create_publisher(LapgReport, "/lapg/report", QOS_STREAM)
@@ -119,33 +121,22 @@ class EdgeHostNode(EvHostNode):
         sel = res.selection
         up = np.flatnonzero(sel.upload.numpy())
         ua, uc = sel.uploads()
-        pending: dict[int, bool] = {}
-        sent_bytes = 0
-
-        def done(i: int, future) -> None:
-            reply = future.result()
-            pending[i] = bool(reply is not None and reply.accepted)
-            if len(pending) == len(up):
-                accepted = torch.zeros_like(sel.upload)
-                accepted[[j for j, ok in pending.items() if ok]] = True
-                lr.commit(
-                    dataclasses.replace(res, selection=dataclasses.replace(sel, upload=accepted))
-                )
-
+        requests = []
         for j, i in enumerate(up):
-            req = UploadInnovation.Request(
-                host=self.get_name(),
-                agent_id=ids[i],
-                iteration=lr.iteration,
-                innovation=np.concatenate([ua[j].numpy(), uc[j].numpy()]).astype(np.float32),
-                innovation_sq_norm=float(sel.innovation_sq_norm[i]),
-                n_samples=res.n_samples,
-                forced=bool(sel.forced[i]),
+            requests.append(
+                UploadInnovation.Request(
+                    host=self.get_name(),
+                    agent_id=ids[i],
+                    iteration=lr.iteration,
+                    innovation=np.concatenate([ua[j].numpy(), uc[j].numpy()]).astype(np.float32),
+                    innovation_sq_norm=float(sel.innovation_sq_norm[i]),
+                    n_samples=res.n_samples,
+                    forced=bool(sel.forced[i]),
+                )
             )
-            sent_bytes += len(serialize_message(req))
-            self.upload_client.call_async(req).add_done_callback(lambda f, i=int(i): done(i, f))
-        if not len(up):
-            lr.commit(res)
+        sent_bytes = sum(len(serialize_message(r)) for r in requests)
+        self.uploads = _Uploads(self, [int(i) for i in up], requests, res)
+        self.uploads.send_next()
         forced = [ids[i] for i in up if bool(sel.forced[i])]
         skipped = [ids[i] for i in np.flatnonzero(~sel.upload.numpy())]
         self._report([ids[i] for i in up], forced, skipped, sent_bytes, res)
@@ -171,6 +162,73 @@ class EdgeHostNode(EvHostNode):
             msg.obs_mean, msg.obs_var = res.obs_mean, res.obs_var
             msg.episode_reward_gbp = res.reward_gbp
         self.report_pub.publish(msg)
+
+
+class _Uploads:
+    """One episode's uploads, sent one at a time (each ~1 MB: no bursts), a request without
+    an answer after ``RETRY_S`` sent again (the trainer keeps one per agent); the memories are
+    committed for the accepted ones once all are answered."""
+
+    RETRY_S = 2.0
+    MAX_TRIES = 5
+
+    def __init__(self, node: EdgeHostNode, rows: list[int], requests: list, res: EdgeResult):
+        self.node, self.rows, self.requests, self.res = node, rows, requests, res
+        self.accepted: dict[int, bool] = {}
+        self.k, self.tries, self.sent_at, self.token = 0, 0, 0.0, 0
+        self.timer = node.create_timer(0.5, self._check) if requests else None
+        if not requests:
+            self._commit()
+
+    def send_next(self) -> None:
+        if self.k >= len(self.requests):
+            return
+        self.token += 1
+        token = self.token
+        self.tries += 1
+        self.sent_at = time.monotonic()
+        future = self.node.upload_client.call_async(self.requests[self.k])
+        future.add_done_callback(lambda f: self._done(token, f))
+
+    def _done(self, token: int, future) -> None:
+        if token != self.token:
+            return  # an answer to a request sent again meanwhile
+        reply = future.result()
+        self.accepted[self.rows[self.k]] = bool(reply is not None and reply.accepted)
+        self.k, self.tries = self.k + 1, 0
+        if self.k < len(self.requests):
+            self.send_next()
+        else:
+            self._commit()
+
+    def _check(self) -> None:
+        if self.k >= len(self.requests) or time.monotonic() - self.sent_at < self.RETRY_S:
+            return
+        if self.tries >= self.MAX_TRIES:
+            self.node.get_logger().warning(
+                f"upload of {self.requests[self.k].agent_id} unanswered after "
+                f"{self.MAX_TRIES} tries; it counts as not uploaded"
+            )
+            self.accepted[self.rows[self.k]] = False
+            self.k, self.tries = self.k + 1, 0
+            if self.k < len(self.requests):
+                self.send_next()
+            else:
+                self._commit()
+            return
+        self.send_next()
+
+    def _commit(self) -> None:
+        if self.timer is not None:
+            self.timer.cancel()
+            self.node.destroy_timer(self.timer)
+            self.timer = None
+        sel = self.res.selection
+        accepted = torch.zeros_like(sel.upload)
+        ok = [i for i, a in self.accepted.items() if a]
+        accepted[ok] = True
+        selection = dataclasses.replace(sel, upload=accepted) if self.rows else sel
+        self.node.learner.commit(dataclasses.replace(self.res, selection=selection))
 
 
 def main(args: list[str] | None = None) -> int:

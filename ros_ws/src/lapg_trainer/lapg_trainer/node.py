@@ -116,6 +116,7 @@ class LapgTrainerNode(Node):
         self.create_subscription(LapgReport, "/lapg/report", self._on_report, QOS_STREAM)
         self.create_subscription(GridState, "/dso/grid_state", self._on_grid_state, QOS_STREAM)
         self.log: IterationLog | None = None
+        self.uploading: set[str] = set()  # hosts with an upload in the current iteration
         self.day_over_at: float | None = None
         self.started_at = 0.0
         self.finished = False
@@ -134,6 +135,7 @@ class LapgTrainerNode(Node):
             res.accepted, res.message = False, f"unknown agent {req.agent_id!r}"
             return res
         log.uploads[req.agent_id] = (np.asarray(req.innovation, dtype=np.float32), req.forced)
+        self.uploading.add(req.host)
         log.upload_bytes += len(serialize_message(req))
         res.accepted, res.message = True, "accepted"
         return res
@@ -157,15 +159,24 @@ class LapgTrainerNode(Node):
 
     # --- the iteration ----------------------------------------------------------------------
     def _complete(self) -> bool:
+        """Every expected host reported and its announced uploads arrived; or the deadline.
+
+        A host that has started uploading (or reported) is waited for until its report and
+        its announced uploads are in, up to three deadlines: only silent hosts are cut at one.
+        """
         log = self.log
         assert log is not None
-        if set(self.hosts) <= set(log.reports):
-            announced = {a for r in log.reports.values() for a in r["uploaded_agent_ids"]}
-            if announced <= set(log.uploads):
-                return True
-        return (
-            self.day_over_at is not None and time.monotonic() > self.day_over_at + self.deadline_s
-        )
+        announced = {a for r in log.reports.values() for a in r["uploaded_agent_ids"]}
+        settled = announced <= set(log.uploads)
+        if set(self.hosts) <= set(log.reports) and settled:
+            return True
+        if self.day_over_at is None:
+            return False
+        late = time.monotonic() - self.day_over_at
+        busy = self.uploading - set(log.reports)
+        if (busy or not settled) and late < 3.0 * self.deadline_s:
+            return False
+        return late > self.deadline_s
 
     def _step(self) -> None:
         if self.finished:
@@ -176,6 +187,7 @@ class LapgTrainerNode(Node):
                 return
             day = self.core.next_day()
             self.log = IterationLog(self.core.iteration, day.isoformat())
+            self.uploading = set()
             self.day_over_at, self.started_at = None, time.monotonic()
             self._publish()
             return
