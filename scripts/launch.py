@@ -56,6 +56,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "(TSO, DSO, learning EV hosts and the lapg_trainer node)",
     )
     parser.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        help="train mode: continue this run folder (its config.yaml; the trainer resumes from "
+        "its trainer_checkpoint.pt)",
+    )
+    parser.add_argument(
         "--iterations", type=int, help="train mode: iterations (= --set train.iterations=N)"
     )
     parser.add_argument(
@@ -142,8 +148,17 @@ def main(argv: list[str] | None = None) -> int:
     from tsodso_core.runfolder import new_run_dir
     from tsodso_core.scenario import ScenarioError, dump_scenario, load_scenario
 
+    resume = Path(args.resume) if args.resume else None
+    if resume is not None and (args.mode != "train" or not (resume / "config.yaml").is_file()):
+        print(
+            f"launch.py: error: --resume {resume}: give the folder of a --mode train run "
+            "(it holds config.yaml), with --mode train",
+            file=sys.stderr,
+        )
+        return 2
     try:
-        scenario = load_scenario(args.scenario, overrides_from(args))
+        source = resume / "config.yaml" if resume is not None else args.scenario
+        scenario = load_scenario(source, overrides_from(args))
         check_plan(scenario, args.mode)  # e.g. the hosts' starting policy, before any start
     except (ScenarioError, PlanError) as exc:
         print(f"launch.py: error: {exc}", file=sys.stderr)
@@ -155,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         run_dir = out_dir / f"{scenario['name']}-<timestamp>"
         params_dir = Path(os.environ.get("TMPDIR", "/tmp")) / "tsodso-dry-run"
     else:
-        run_dir = new_run_dir(out_dir, scenario["name"])
+        run_dir = resume.resolve() if resume is not None else new_run_dir(out_dir, scenario["name"])
         params_dir = run_dir / "params"
     config_path = run_dir / "config.yaml"
     specs = plan_nodes(scenario, run_dir, config_path, args.mode)

@@ -129,3 +129,38 @@ def test_a_host_that_misses_its_reports_counts_as_skipped(
         assert int(r["hosts_reported"]) == 1
         assert int(r["skipped"]) >= 4  # the office host's four agents, and maybe others
         assert not office & set(r["uploaded_agents"].split())
+
+
+def test_a_killed_trainer_resumes_from_its_checkpoint(
+    launch, ros_domain: int, tmp_path: Path, monkeypatch
+) -> None:
+    """Kill the trainer after a checkpoint (every 2 iterations); --resume goes on from there.
+
+    The metrics rows after the checkpoint are dropped and run again, so every iteration is
+    in metrics.csv once."""
+    monkeypatch.setenv("TSODSO_CACHE_DIR", str(tmp_path / "cache"))
+    args = ("--mode", "train", "--iterations", "5", *SMALL, "--set", "train.checkpoint_every=2")
+    run = launch(str(SCENARIO), *args)
+
+    def rows_now() -> list[dict[str, str]]:
+        path = next(run.out_dir.glob("*/metrics.csv"), None) if run.out_dir.exists() else None
+        return _rows(path) if path is not None else []
+
+    assert wait_until(
+        lambda: run.proc.poll() is not None or len(rows_now()) >= 3, 300, lambda: time.sleep(0.05)
+    ), "no iterations through the graph"
+    assert run.proc.poll() is None, run.output
+    run_dir = run.run_dir_guess()
+    [pid] = processes_mentioning("__node:=lapg_trainer")
+    os.kill(pid, signal.SIGKILL)
+    assert run.wait(120) != 0  # a required node died: the launcher stops the run
+    assert (run_dir / "trainer_checkpoint.pt").is_file()
+    again = launch(str(SCENARIO), "--resume", str(run_dir), *args)
+    assert again.wait(300) == 0, again.output
+    rows = _rows(run_dir / "metrics.csv")
+    assert [int(r["iteration"]) for r in rows] == list(range(5))  # none twice, none missing
+    import re
+
+    resumed = re.search(r"resumed from \S+ at iteration (\d+)", again.output)
+    assert resumed and int(resumed.group(1)) in (2, 4), again.output  # a checkpoint's iteration
+    assert (run_dir / "policy.pt").is_file()

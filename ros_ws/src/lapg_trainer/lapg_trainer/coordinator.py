@@ -161,3 +161,9 @@ class Coordinator:
         self.server.load_state_dict(blob["server"])
         self.day_rng.bit_generator.state = blob["day_rng"]
         self.iteration = int(blob["iteration"])
+        # A resumed graph run restarts its hosts too, and their gradient memories (kept at the
+        # edge, never in a checkpoint here) are gone: every agent's next upload is its whole
+        # gradient (a forced first upload), so the aggregate ∇ = Σ_i ĝ_i starts again from 0.
+        # Adam's moments and the threshold history are kept.
+        self.server.aggregate_actor.zero_()
+        self.server.aggregate_critic.zero_()

@@ -30,7 +30,7 @@ from ev_agents.network import set_torch_threads
 from ev_agents.observation import OBS_LAYOUT
 from tsodso_core.fleet import fleet_from_scenario
 from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters, spin_node
-from tsodso_core.runfolder import CsvAppender, write_json
+from tsodso_core.runfolder import CsvAppender, atomic_write_bytes, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import GridState, LapgReport, PolicyParameters
 from tsodso_msgs.srv import UploadInnovation
@@ -85,6 +85,15 @@ def training_days(spec: str, cfg: TrainConfig) -> list[dt.date]:
     return [dt.date.fromisoformat(d) for d in names] if names else list(days_of_split("train"))
 
 
+def _keep_rows_before(path: Path, iteration: int) -> None:
+    """Drop metrics rows of iterations the checkpoint does not cover (they are run again)."""
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    keep = lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) < iteration]
+    atomic_write_bytes(path, "".join(keep).encode())
+
+
 class LapgTrainerNode(Node):
     """Thin ROS wrapper of :class:`lapg_trainer.coordinator.Coordinator`."""
 
@@ -110,6 +119,7 @@ class LapgTrainerNode(Node):
             if ck.is_file():
                 self.core.load(ck)
                 self.get_logger().info(f"resumed from {ck} at iteration {self.core.iteration}")
+                _keep_rows_before(self.run_dir / "metrics.csv", self.core.iteration)
             self.metrics = CsvAppender(self.run_dir / "metrics.csv", METRICS)
         self.pub = self.create_publisher(PolicyParameters, "/lapg/policy", QOS_LATCHED)
         self.create_service(UploadInnovation, "/lapg/upload_innovation", self._on_upload)
