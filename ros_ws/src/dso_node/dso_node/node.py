@@ -182,12 +182,7 @@ class DsoNode(Node):
             sched = self._solve_day(executor, client, day)
             self.model = DsoDay({**self.scenario, "day": day})
             self.dispatch.clear()
-            prices = tso_price_gbp_per_kwh(
-                np.asarray(sched.lmp_gbp_per_mwh),
-                len(sched.bus_names),
-                int(sched.dso_bus_index),
-                self.model.n_ticks,
-            )
+            prices = self._prices_of(sched)
             self.get_logger().info(f"iteration {msg.iteration}: the day {day}")
             # The environment's reset solves tick 0 without EVs first (the hosts' observation
             # of tick 0); the same first solve here leaves the solver as the environment's, so
@@ -268,7 +263,10 @@ class DsoNode(Node):
                 "start the TSO node (scenario tso section) or set "
                 "dso.substation_price.source to constant or csv"
             )
-        s = self.schedule
+        return self._prices_of(self.schedule)
+
+    def _prices_of(self, s: DayAheadSchedule) -> np.ndarray:
+        """λ^T per tick of the current day from a TSO schedule (the LMP of the DSO's bus)."""
         return tso_price_gbp_per_kwh(
             np.asarray(s.lmp_gbp_per_mwh),
             len(s.bus_names),

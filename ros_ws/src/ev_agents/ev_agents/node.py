@@ -78,9 +78,9 @@ class EvHostNode(Node):
         super().__init__("ev_host")
         p = declare_parameters(self, PARAMETERS)
         self.scenario = load_scenario(p["scenario"])
-        stations = [s.strip() for s in p["stations"].split(",") if s.strip()]
-        ev_ids = [e.strip() for e in p["ev_ids"].split(",") if e.strip()]
-        self.host = EvHost(self.scenario, stations, self.get_name(), ev_ids)
+        self.stations = [s.strip() for s in p["stations"].split(",") if s.strip()]
+        self.ev_id_filter = [e.strip() for e in p["ev_ids"].split(",") if e.strip()]
+        self.host = EvHost(self.scenario, self.stations, self.get_name(), self.ev_id_filter)
         self.policy_dir = Path(p["policy_dir"])
         set_torch_threads(int(p["torch_threads"]))
         self.policy, self.policy_sha = load_checked_policy(p["policy_path"], self.policy_dir)

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ev_agents.checkpoint import flatten_parameters, state_dict_sha256
+from ev_agents.checkpoint import flatten_parameters, parameter_layout, state_dict_sha256
 from ev_agents.network import ActorCritic
 from tsodso_core.runfolder import atomic_write_bytes
 
@@ -87,7 +87,7 @@ class Coordinator:
     def broadcast(self) -> dict[str, Any]:
         """The fields of PolicyParameters for θ^k."""
         on = self.policy.obs_norm
-        layout = [(n, tuple(p.shape)) for n, p in self.policy.named_parameters()]
+        layout = parameter_layout(self.policy)
         return {
             "iteration": self.iteration,
             "n_iterations": self.cfg.iterations,

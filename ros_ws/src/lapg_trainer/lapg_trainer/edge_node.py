@@ -44,8 +44,6 @@ class EdgeHostNode(EvHostNode):
         self.fleet_index = np.asarray(self.host.idx)
         self.groups = np.asarray(fleet.station_index)[self.fleet_index]
         self.cfg = TrainConfig.from_section(self.scenario["train"], self.scenario["seed"])
-        self.stations = [s.strip() for s in self.get_parameter("stations").value.split(",") if s]
-        self.ev_id_filter = [e for e in self.get_parameter("ev_ids").value.split(",") if e]
         self.learner: EdgeLearner | None = None
         self.key: tuple[int, str] | None = None
         self.uploads: _Uploads | None = None
@@ -87,7 +85,7 @@ class EdgeHostNode(EvHostNode):
             {**self.scenario, "day": day},
             self.stations,
             self.get_name(),
-            [e.strip() for e in self.ev_id_filter],
+            self.ev_id_filter,
         )
         self.ready, self.deferred, self.pending_policy = False, None, None
         self.policy, self.policy_sha = self.learner.policy, self.learner.sha

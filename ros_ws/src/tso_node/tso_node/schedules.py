@@ -429,9 +429,10 @@ class DayAheadProvider:
         first_period: int = 0,
     ) -> DaySchedule:
         """The day-ahead schedule of ``day`` for ``forecast`` over ``n_periods`` periods."""
+        day = _check_day(day)
         fc = forecast_window(forecast, n_periods, first_period)
         key = self.key(forecast, day, n_periods, first_period)
-        result = self.result(forecast, day, n_periods, first_period)
+        result = self._result(fc, day, first_period, key)
         memo = self._schedules.get(key)
         if memo is not None and memo[0] is result and memo[1].agent_ids == fc.agent_ids:
             return memo[1]  # the same result as last time: its schedule, without re-reading it
@@ -452,7 +453,12 @@ class DayAheadProvider:
         """The full ``DayAheadResult`` of ``day`` (memory, then disk, then a solve)."""
         day = _check_day(day)
         fc = forecast_window(forecast, n_periods, first_period)
-        key = self.key(forecast, day, n_periods, first_period)
+        return self._result(fc, day, first_period, self.key(forecast, day, n_periods, first_period))
+
+    def _result(
+        self, fc: EvFleetForecast, day: dt.date, first_period: int, key: str
+    ) -> DayAheadResult:
+        """``result`` for a windowed forecast whose cache key is known."""
         if key in self._memory:
             self._memory.move_to_end(key)
             self.n_memory_hits += 1
