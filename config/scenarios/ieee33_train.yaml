@@ -63,7 +63,8 @@ train:                     # lapg_trainer; every key and its range: lapg_trainer
   epochs: 1                # one gradient exchange per iteration: agents x iterations rounds
   minibatches: 1
   entropy_coef: 0.0
-  reward_scale: 100.0
+  advantage_norm: agent    # each agent standardises its own day's advantages
+  reward_scale: 1.0        # GBP as they are: the critic's targets are O(1)
   lapg_d: 10
   lapg_xi: 0.1
   lapg_sigma2: -1.0        # negative: estimated each iteration (lapg_trainer.lapg)

@@ -116,6 +116,8 @@ def make_batch(episode: Episode, obs_n: torch.Tensor, cfg: TrainConfig) -> Batch
     """Tensors of one episode: normalised obs, advantages Λ̂ and targets R̂ in scaled units."""
     rewards = episode.rewards_gbp * cfg.reward_scale
     adv = ppo.gae(rewards, episode.value, cfg.gamma, cfg.gae_lambda)
+    if cfg.advantage_norm == "agent":
+        adv = ppo.standardise_per_agent(adv, episode.connected)
     ret = ppo.reward_to_go(rewards, cfg.gamma)
     f32 = torch.float32
     return Batch(

@@ -33,7 +33,8 @@ class TrainConfig:
     epochs: int = 1
     minibatches: int = 1
     entropy_coef: float = 0.0
-    reward_scale: float = 100.0
+    advantage_norm: str = "agent"
+    reward_scale: float = 1.0
     lapg_d: int = 10
     lapg_xi: float = 0.1
     lapg_sigma2: float | None = None

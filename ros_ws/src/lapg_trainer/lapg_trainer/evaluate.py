@@ -1,15 +1,72 @@
-"""Deterministic evaluation of a learner's policy on given days (mean actions, no sampling)."""
+"""Deterministic evaluation of policies on whole days: revenue by part, per day and cumulative.
+
+``scripts/evaluate --policy A,B,… --days december`` runs every method through the same
+environment the trainer uses (``tsodso_env.env.VectorEnvCore``), acting with the mean action of a
+trained policy (no sampling), and writes ``evaluation.csv`` (one row per method and day),
+``summary.json`` (cumulative per method) and ``cumulative_revenue.png``.
+
+Methods (``--policy``, comma-separated):
+
+* a ``save_policy`` file (DPPO, LA-DPPO: one shared network);
+* a ``ppo_policies.pt`` of independent PPO (one network per EV, matched by EV id);
+* ``rule:uncoordinated`` and ``rule:price_following`` (``ev_agents.rules``); the latter gets the
+  day's substation prices as its reference, as in a live EV host.
+
+Units: every revenue is GBP summed over the EVs and the day's ticks (Δt = 15 min: a tick's
+energy is kW × 0.25 h), the sign of eq. reward dso: FR revenue, minus the energy cost, plus the
+Q revenue, minus the FR penalty. ``per_ev_gbp`` is the total over the EVs divided by their
+number.
+"""
 
 from __future__ import annotations
 
+import argparse
 import datetime as dt
-from collections.abc import Sequence
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
-from tsodso_env.env import VectorEnvCore
+from dso_node.profiles import days_of_split
+from ev_agents.checkpoint import PolicyFileError, load_policy
+from ev_agents.network import ActorCritic, PolicyStep, raw_to_env_actions
+from ev_agents.rules import RULE_POLICIES, make_rule_policy
+from tsodso_core.runfolder import CsvAppender, write_json
+from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
+from tsodso_env.env import TsoDsoEvEnv, VectorEnvCore
 
+from .grads import evaluate_stacked, normalise
 from .rollout import ActFn, rollout
+
+RULE_PREFIX = "rule:"
+PPO_FORMAT = "tsodso-ppo-policies"
+PARTS = ("fr_revenue_gbp", "p_cost_gbp", "q_revenue_gbp", "penalty_gbp")
+COLUMNS = (
+    "method",
+    "day",
+    "total_gbp",
+    "total_without_penalty_gbp",
+    "fr_revenue_gbp",
+    "p_revenue_gbp",
+    "q_revenue_gbp",
+    "penalty_gbp",
+    "per_ev_gbp",
+    "n_voltage_violations",
+    "user_satisfaction",
+    "decision_ms_p50",
+    "decision_ms_p99",
+)
+
+
+class EvaluationError(ValueError):
+    """Bad evaluation input (a policy, a day); the message names the cause and the fix."""
 
 
 def day_rewards_per_ev(core: VectorEnvCore, act: ActFn, days: Sequence[dt.date]) -> np.ndarray:
@@ -19,3 +76,264 @@ def day_rewards_per_ev(core: VectorEnvCore, act: ActFn, days: Sequence[dt.date])
         ep = rollout(core, act, day)
         out.append(float(ep.rewards_gbp.sum()) / ep.n_agents)
     return np.array(out)
+
+
+# ------------------------------------------------------------------------------- methods
+@dataclass
+class Method:
+    """A named way of acting: ``begin_day`` at each reset, then ``act`` per tick."""
+
+    name: str
+    act: Callable[[np.ndarray], np.ndarray]  # obs (n, d) -> env actions (n, 3)
+    begin_day: Callable[[VectorEnvCore], None] = lambda core: None
+
+
+class StackedPolicies:
+    """Independent PPO's per-EV policies (``ppo_policies.pt``), acting all at once."""
+
+    def __init__(self, blob: dict[str, Any], agent_ids: Sequence[str], obs_layout: Sequence[str]):
+        ids = list(blob["agent_ids"])
+        missing = [a for a in agent_ids if a not in ids]
+        if missing:
+            raise EvaluationError(
+                f"the PPO policies hold no network for EVs {missing[:3]}…: they were trained "
+                "on another fleet; evaluate them with the scenario they were trained on"
+            )
+        index = torch.as_tensor([ids.index(a) for a in agent_ids])
+        hidden = blob["metadata"]["hyper_parameters"]["hidden_sizes"]
+        self.model = ActorCritic(obs_layout, hidden)
+        self.params = {k: v[index].clone() for k, v in blob["params"].items()}
+        norm = blob["norm"]
+        self.mean, self.var, self.count = (norm[k][index] for k in ("mean", "var", "count"))
+        self.metadata = blob["metadata"]
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        o = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))[:, None, :]
+        z = normalise(
+            o, self.mean, self.var, self.count, self.model.obs_norm.clip, self.model.obs_norm.eps
+        )
+        mean, _, _ = evaluate_stacked(self.model, self.params, z)
+        return raw_to_env_actions(mean[:, 0].double().numpy())
+
+
+def _rule(name: str) -> Method:
+    policy = make_rule_policy(name)
+
+    def begin_day(core: VectorEnvCore) -> None:
+        if hasattr(policy, "reset"):
+            policy.reset()
+        if hasattr(policy, "set_day_prices"):
+            policy.set_day_prices(core.substation_price_gbp_per_kwh)
+
+    return Method(f"{RULE_PREFIX}{name}", lambda obs: policy.act(obs), begin_day)
+
+
+def load_method(spec: str, core: VectorEnvCore) -> Method:
+    """The method of one ``--policy`` entry; one clear error when it cannot be used."""
+    spec = spec.strip()
+    if spec.startswith(RULE_PREFIX):
+        name = spec[len(RULE_PREFIX) :]
+        if name not in RULE_POLICIES:
+            raise EvaluationError(
+                f"unknown rule {spec!r}: use one of "
+                f"{[RULE_PREFIX + n for n in sorted(RULE_POLICIES)]}"
+            )
+        return _rule(name)
+    path = Path(spec)
+    if not path.is_file():
+        raise EvaluationError(
+            f"--policy {spec!r} is neither a rule (rule:uncoordinated, rule:price_following) "
+            "nor an existing policy file: give a policy.pt or ppo_policies.pt path"
+        )
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise EvaluationError(f"{path} is not a policy file ({type(exc).__name__})") from None
+    if isinstance(blob, dict) and blob.get("format") == PPO_FORMAT:
+        stacked = StackedPolicies(blob, core.agent_ids, core.obs_layout)
+        return Method(str(path), stacked.act)
+    try:
+        policy = load_policy(path, expected_obs_layout=core.obs_layout)
+    except PolicyFileError as exc:
+        raise EvaluationError(str(exc)) from None
+    return Method(str(path), lambda obs: policy.act(obs, deterministic=True))
+
+
+def as_act_fn(method: Method) -> ActFn:
+    """A method as the rollout's policy callable (no log-probs, no values)."""
+
+    def act(obs: np.ndarray) -> PolicyStep:
+        a = method.act(obs)
+        z = np.zeros(len(obs))
+        return PolicyStep(a, a, z, z)
+
+    return act
+
+
+# ------------------------------------------------------------------------------- days
+def evaluate_day(core: VectorEnvCore, method: Method, day: dt.date) -> dict[str, Any]:
+    """One day with ``method``: the revenue parts over EVs and ticks, and what it cost to act."""
+    obs, _ = core.reset_arrays(day=day)
+    method.begin_day(core)
+    sums = dict.fromkeys(PARTS, 0.0)
+    total, n_viol, decide_ms = 0.0, 0, []
+    done, info = False, {}
+    while not done:
+        t0 = time.perf_counter()
+        actions = method.act(obs)
+        decide_ms.append((time.perf_counter() - t0) * 1e3)
+        obs, rewards, done, info = core.step_arrays(actions)
+        total += float(np.sum(rewards))
+        for k in PARTS:
+            sums[k] += float(np.sum(info["reward"][k]))
+        n_viol += int(info["grid"]["n_voltage_violations"])
+    end = info["end_of_day"]
+    return {
+        "method": method.name,
+        "day": day.isoformat(),
+        "total_gbp": total,
+        "total_without_penalty_gbp": total + sums["penalty_gbp"],
+        "fr_revenue_gbp": sums["fr_revenue_gbp"],
+        "p_revenue_gbp": -sums["p_cost_gbp"],
+        "q_revenue_gbp": sums["q_revenue_gbp"],
+        "penalty_gbp": sums["penalty_gbp"],
+        "per_ev_gbp": total / core.n,
+        "n_voltage_violations": n_viol,
+        "user_satisfaction": float(end["user_satisfaction"]),
+        "decision_ms_p50": float(np.percentile(decide_ms, 50)),
+        "decision_ms_p99": float(np.percentile(decide_ms, 99)),
+    }
+
+
+def parse_eval_days(text: str) -> list[dt.date]:
+    """``december`` (all 31 test days) or comma-separated December days YYYY-MM-DD."""
+    if text.strip().lower() == "december":
+        return days_of_split("test")
+    test = set(days_of_split("test"))
+    out = []
+    for tok in text.split(","):
+        try:
+            day = dt.date.fromisoformat(tok.strip())
+        except ValueError:
+            raise EvaluationError(
+                f"day {tok!r} is not YYYY-MM-DD (or use --days december)"
+            ) from None
+        if day not in test:
+            raise EvaluationError(
+                f"{day} is not a test day: evaluation runs on December 2016 only (training "
+                "days are January-November)"
+            )
+        out.append(day)
+    return list(dict.fromkeys(out))
+
+
+def summarise(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per method: the cumulative revenue parts, mean satisfaction, decision-time percentiles."""
+    out: dict[str, Any] = {}
+    for name in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == name]
+        agg = {k: float(sum(r[k] for r in mine)) for k in (*COLUMNS[2:8], "n_voltage_violations")}
+        out[name] = {
+            "days": len(mine),
+            **{f"cumulative_{k}" if k.endswith("_gbp") else k: v for k, v in agg.items()},
+            "mean_user_satisfaction": float(np.mean([r["user_satisfaction"] for r in mine])),
+            "decision_ms_p50": float(np.median([r["decision_ms_p50"] for r in mine])),
+            "decision_ms_p99": float(np.max([r["decision_ms_p99"] for r in mine])),
+        }
+    return out
+
+
+def plot_cumulative(rows: Sequence[dict[str, Any]], path: Path) -> None:
+    """Cumulative total revenue of each method over the days (the paper's Fig. reward c)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == name]
+        ax.plot(range(1, len(mine) + 1), np.cumsum([r["total_gbp"] for r in mine]), label=name)
+    ax.set_xlabel("test day")
+    ax.set_ylabel("cumulative revenue (GBP, all EVs)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------------------- CLI
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="scripts/evaluate",
+        description="Evaluate policies deterministically on December test days.",
+    )
+    p.add_argument("--scenario", default="config/scenarios/ieee33_train.yaml")
+    p.add_argument(
+        "--policy",
+        required=True,
+        help="comma-separated: policy.pt, ppo_policies.pt, rule:uncoordinated, "
+        "rule:price_following",
+    )
+    p.add_argument("--days", default="december", help="december or YYYY-MM-DD,YYYY-MM-DD")
+    p.add_argument("--out", default="runs/evaluation", help="output folder")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Every method on every day; the files written; the summary returned."""
+    days = parse_eval_days(args.days)
+    scenario = load_scenario(args.scenario, dict(parse_override(s) for s in args.set))
+    env = TsoDsoEvEnv(scenario, split="test", days=days)
+    methods = [load_method(s, env.core) for s in args.policy.split(",") if s.strip()]
+    if not methods:
+        raise EvaluationError("--policy is empty: name at least one policy file or rule")
+    out = Path(args.out)
+    if (out / "evaluation.csv").exists():
+        raise EvaluationError(
+            f"{out / 'evaluation.csv'} exists: pass another --out (nothing is overwritten)"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, Any]] = []
+    csv = CsvAppender(out / "evaluation.csv", COLUMNS)
+    bar = tqdm(total=len(methods) * len(days), disable=args.no_progress, file=sys.stderr)
+    try:
+        for m in methods:
+            for day in days:
+                bar.set_description(f"{Path(m.name).name} {day}")
+                row = evaluate_day(env.core, m, day)
+                rows.append(row)
+                csv.write_rows([[row[c] for c in COLUMNS]])
+                bar.update(1)
+    finally:
+        bar.close()
+        csv.close()
+    summary = {
+        "scenario": scenario.get("name", ""),
+        "days": [d.isoformat() for d in days],
+        "command": "scripts/evaluate " + " ".join(sys.argv[1:]),
+        "methods": summarise(rows),
+    }
+    write_json(out / "summary.json", summary)
+    plot_cumulative(rows, out / "cumulative_revenue.png")
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    torch.set_num_threads(1)
+    try:
+        summary = run(args)
+    except (EvaluationError, ScenarioError) as exc:
+        print(f"scripts/evaluate: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: v["cumulative_total_gbp"] for k, v in summary["methods"].items()}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

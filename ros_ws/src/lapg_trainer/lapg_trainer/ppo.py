@@ -1,6 +1,7 @@
 """PPO math of the paper (Sec. IV.C–D), batched over agents: tensors are (n_agents, T).
 
 * :func:`gae` — the generalised advantage Λ̂ of eqs. mappo advantage and mappo value function.
+* :func:`standardise_per_agent` — each agent's advantages standardised over its own day.
 * :func:`reward_to_go` — R̂_t = Σ_{h ≥ t} γ^{h−t} r_h, the critic target of eq. critic train.
 * :func:`actor_loss` — minus the clipped surrogate of eq. mappo clip policy (ratio of eq. mappo
   probability), minus the entropy bonus, per agent.
@@ -43,6 +44,26 @@ def gae(rewards: np.ndarray, values: np.ndarray, gamma: float, lam: float) -> np
         running = delta[:, t] + gamma * lam * running
         adv[:, t] = running
     return adv
+
+
+def standardise_per_agent(adv: np.ndarray, mask: np.ndarray, eps: float = 1e-8) -> np.ndarray:
+    """Each agent's advantages (n, T) minus their mean, over their std, on its decision ticks.
+
+    Computed from the agent's own day only, so an EV host can do it at the edge. It removes
+    what every action of an agent's day shares (a day of high prices lifts them all, and a
+    young critic cannot yet tell days apart), which is noise for the policy gradient, and
+    makes the actor's loss independent of the reward's scale. Ticks off the mask become 0; an
+    agent with fewer than two decision ticks gets all zeros.
+    """
+    a = np.asarray(adv, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool)
+    if a.shape != m.shape or a.ndim != 2:
+        raise ValueError(f"advantages and mask must both be (n, T), got {a.shape} and {m.shape}")
+    cnt = m.sum(1, keepdims=True)
+    mean = np.where(m, a, 0.0).sum(1, keepdims=True) / np.maximum(cnt, 1)
+    var = np.where(m, (a - mean) ** 2, 0.0).sum(1, keepdims=True) / np.maximum(cnt, 1)
+    out = np.where(m, (a - mean) / (np.sqrt(var) + eps), 0.0)
+    return np.where(cnt >= 2, out, 0.0)
 
 
 def reward_to_go(rewards: np.ndarray, gamma: float) -> np.ndarray:

@@ -15,6 +15,7 @@ from tsodso_core.scenario import Field, register_item_check, register_section, s
 
 ALGOS = ("la-dppo", "dppo", "ppo")
 THRESHOLD_BASES = ("gradient", "step")
+ADVANTAGE_NORMS = ("agent", "none")
 
 
 def _day(item: Any, parent: dict) -> None:
@@ -94,10 +95,16 @@ TRAIN_SECTION = section(
     entropy_coef=Field(
         float, "weight of the entropy bonus in the actor loss", default=0.0, min=0.0, max=10.0
     ),
+    advantage_norm=Field(
+        str,
+        "agent: each agent standardises its own day's advantages (decision ticks); none: raw",
+        default="agent",
+        choices=ADVANTAGE_NORMS,
+    ),
     reward_scale=Field(
         float,
         "multiplies the GBP rewards inside the losses (metrics stay GBP)",
-        default=100.0,
+        default=1.0,
         min=1e-6,
         max=1e9,
     ),

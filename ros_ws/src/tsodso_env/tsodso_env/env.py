@@ -227,6 +227,11 @@ class VectorEnvCore:
         return self.fleet_day.tick
 
     @property
+    def substation_price_gbp_per_kwh(self) -> np.ndarray:
+        """The day's substation price per tick, GBP/kWh (the DSO's root-bus price)."""
+        return self._price
+
+    @property
     def done(self) -> bool:
         return self.fleet_day is not None and self.fleet_day.tick >= self.n_ticks
 

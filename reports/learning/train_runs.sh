@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# The nine training runs behind reports/learning/ (3 algorithms x seeds 0, 1, 2, the same
+# iteration count), two at a time on this 2-core machine, then the report:
+#   reports/learning/train_runs.sh [ITERATIONS] [RUNS_DIR]
+# A run already finished in RUNS_DIR is kept; one cut off is resumed from its checkpoint.
+set -euo pipefail
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+ITER=${1:-800}
+RUNS=${2:-$ROOT/runs/learning-$ITER}
+mkdir -p "$RUNS"
+cd "$ROOT"
+jobs=()
+for seed in 0 1 2; do
+  for algo in ppo la-dppo dppo; do jobs+=("$algo $seed"); done
+done
+one() {
+  local algo=$1 seed=$2 dir
+  dir=$(grep -l "\"algo\": \"$algo\"" "$RUNS"/*/train.json 2>/dev/null | xargs -r grep -l "\"seed\": $seed," | head -1 | xargs -r dirname)
+  if [[ -n "$dir" && ( -f "$dir/policy.pt" || -f "$dir/ppo_policies.pt" ) ]]; then
+    echo "done: $dir"; return 0
+  fi
+  if [[ -n "$dir" && -f "$dir/checkpoint.pt" ]]; then
+    ./scripts/train --resume "$dir" --no-progress
+  else
+    ./scripts/train --scenario config/scenarios/ieee33_train.yaml --algo "$algo" \
+      --episodes "$ITER" --seed "$seed" --warm-only --out-dir "$RUNS" --no-progress
+  fi
+}
+export -f one
+export RUNS
+./scripts/bootstrap >&2
+printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c 'one $0 $1 > "$RUNS/log-$0-$1.txt" 2>&1'
+source scripts/env.sh
+python -m lapg_trainer.report --runs "$RUNS" --out reports/learning --evaluate --no-progress
