@@ -27,7 +27,7 @@ one() {
   fi
 }
 export -f one
-export RUNS
+export RUNS ITER
 ./scripts/bootstrap >&2
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c 'one $0 $1 > "$RUNS/log-$0-$1.txt" 2>&1'
 source scripts/env.sh

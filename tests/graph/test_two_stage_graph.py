@@ -132,6 +132,8 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
         "--set",
         f"ev.policy_dir={tmp_path / 'policies'}",
         "--set",
+        "ev.policy=rule:price_following",  # the day starts on a rule, then swaps to files
+        "--set",
         "run.dispatch_deadline_s=0.4",
         "--set",
         "run.wait_for_subscribers=3",  # the two hosts and this test

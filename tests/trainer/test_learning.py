@@ -3,10 +3,11 @@
 8 EVs, 16 ticks (00:00–04:00), 4 training days, 100 iterations per run (about 10 s), three
 seeds. The untrained policy offers half the scheduled FR reserve (a_fr = 0.5) and pays the
 penalty on the rest; learning to hold it and to stop charging at night lifts the held-out days'
-reward per EV. A single short run is noisy (seeds 1, 2, 3 gave +0.08, +0.31, +0.09 GBP), so the
-test asks it of the mean over the seeds (+0.16 measured). The same runs with the advantage's sign
-flipped must not improve (-0.40, +0.01, -0.42 measured): that is what makes this a test of the
-learning and not of the environment.
+reward per EV. A single short run is noisy, so the test asks it of the mean over the seeds. With
+the scenario's hyper-parameters (reward_scale 1, per-agent advantage standardisation) seeds 1, 2,
+3 gave +0.34, +0.24, +0.25 GBP (mean +0.275); the same runs with the advantage's sign flipped
+gave -0.39, -0.45, -0.44: that is what makes this a test of the learning and not of the
+environment. (With the earlier reward_scale 100 and raw advantages: +0.16 and -0.27.)
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from tso_node.schedules import DayAheadProvider
 
 ITERATIONS = 100
 SEEDS = (1, 2, 3)
-MARGIN_GBP = 0.08  # mean over the seeds, per EV per held-out day
+MARGIN_GBP = 0.12  # mean over the seeds, per EV per held-out day
 
 
 def _improvement(scenario: dict, provider: DayAheadProvider, tmp_path) -> float:

@@ -60,3 +60,28 @@ def test_critic_loss_and_diagnostics() -> None:
     kl, frac = ppo.diagnostics(lp, torch.zeros(1, 2), torch.ones(1, 2), 0.2)
     assert kl == pytest.approx(((2 - 1) - math.log(2)) / 2)
     assert frac == 0.5
+
+
+def test_standardise_per_agent_by_hand() -> None:
+    """Agent 0: decision ticks 1, 3, 5 → (x − 3)/√(8/3); off-mask ticks 0; agent 1 (one tick) 0."""
+    adv = np.array([[9.0, 1.0, 9.0, 3.0, 9.0, 5.0], [7.0, 7.0, 7.0, 7.0, 7.0, 7.0]])
+    mask = np.array([[0, 1, 0, 1, 0, 1], [0, 0, 1, 0, 0, 0]], dtype=bool)
+    out = ppo.standardise_per_agent(adv, mask)
+    s = math.sqrt(8.0 / 3.0)
+    np.testing.assert_allclose(out[0], [0, -2 / s, 0, 0, 0, 2 / s], atol=1e-7)
+    np.testing.assert_array_equal(out[1], np.zeros(6))
+
+
+def test_standardise_per_agent_keeps_the_sign_and_drops_the_scale() -> None:
+    """A flipped advantage stays flipped (the learning test's sabotage still bites); a scaled one
+    is unchanged (so the actor's step does not depend on reward_scale)."""
+    rng = np.random.default_rng(3)
+    adv, mask = rng.normal(size=(4, 10)), rng.random((4, 10)) < 0.7
+    out = ppo.standardise_per_agent(adv, mask)
+    np.testing.assert_allclose(ppo.standardise_per_agent(-adv, mask), -out, atol=1e-12)
+    np.testing.assert_allclose(ppo.standardise_per_agent(100.0 * adv + 5.0, mask), out, atol=1e-9)
+    for i in range(4):
+        z = out[i][mask[i]]
+        assert abs(z.mean()) < 1e-9 and abs(z.std() - 1.0) < 1e-6
+    with pytest.raises(ValueError, match=r"\(n, T\)"):
+        ppo.standardise_per_agent(adv, mask[:, :5])

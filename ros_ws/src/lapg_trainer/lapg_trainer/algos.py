@@ -32,9 +32,19 @@ training days (never December):
   and 0.03 changed neither the held-out reward nor the fall of the entropy measurably, so the
   objective stays the paper's (eq. drl_obj has no entropy term). The std does fall fast
   (entropy 1.5 → ~0 nats in 150 iterations there): watch ``entropy`` in long runs.
-* reward scale 100: rewards are GBP per tick per vehicle (about 0.01); ×100 brings returns to
-  O(1)–O(10), so the critic's targets and a possible entropy weight have a sensible scale (Adam
-  makes the steps insensitive to it; the LAPG condition is scale-free with the default basis).
+* reward scale 1 (GBP per tick per vehicle, as the environment pays them) and per-agent
+  advantage standardisation (``ppo.standardise_per_agent``: each agent, at the edge, centres
+  and scales its own day's advantages). A first 120-EV run with scale 100 and raw advantages
+  learned nothing in 2,865 iterations (``reports/learning/la-dppo-seed0-partial``): the
+  critic's targets were O(100), and one Adam step a day at the paper's critic rate of 1e-4
+  moves its output by ~0.03, so its error stayed ~100 and every advantage was mostly the day's
+  price level; the std collapsed (approximate KL in the thousands). With scale 1 the targets
+  are O(1) and the critic's loss falls from 1.16 to 0.48 GBP² over the first 400 iterations
+  of the seed-0 run. Measured with
+  ``benchmarks/learning_tune.py`` (train on January–October, score on eight November days,
+  seed 0, 400 iterations): held-out reward per EV per day 2.43 GBP with standardisation, 2.40
+  without (untrained −1.04, price-following rule 1.20); we keep the standardisation because it
+  also makes the actor's step independent of the reward's scale.
 * D = 10, ξ = 0.1 (ξ·D = 1: the first term of eq. condition is about the squared norm of the
   recent aggregate per agent), σ² estimated per iteration (``lapg``), S = 2 (no memory older
   than two iterations enters the aggregate). Measured on 4 training days with 12 EVs: 6σ² is

@@ -38,6 +38,7 @@ from dso_node.profiles import days_of_split
 from ev_agents.checkpoint import PolicyFileError, load_policy
 from ev_agents.network import ActorCritic, PolicyStep, raw_to_env_actions
 from ev_agents.rules import RULE_POLICIES, make_rule_policy
+from tso_node.schedules import DayAheadProvider
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv, VectorEnvCore
@@ -270,7 +271,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="scripts/evaluate",
         description="Evaluate policies deterministically on December test days.",
     )
-    p.add_argument("--scenario", default="config/scenarios/ieee33_train.yaml")
+    p.add_argument(
+        "--scenario",
+        default="config/scenarios/ieee33_train.yaml",
+        help="scenario YAML (default: the training scenario, whose fleet the policies learned)",
+    )
     p.add_argument(
         "--policy",
         required=True,
@@ -279,16 +284,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--days", default="december", help="december or YYYY-MM-DD,YYYY-MM-DD")
     p.add_argument("--out", default="runs/evaluation", help="output folder")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
+def run(args: argparse.Namespace, provider: DayAheadProvider | None = None) -> dict[str, Any]:
     """Every method on every day; the files written; the summary returned."""
     days = parse_eval_days(args.days)
     scenario = load_scenario(args.scenario, dict(parse_override(s) for s in args.set))
-    env = TsoDsoEvEnv(scenario, split="test", days=days)
+    env = TsoDsoEvEnv(scenario, provider=provider, split="test", days=days)
     methods = [load_method(s, env.core) for s in args.policy.split(",") if s.strip()]
     if not methods:
         raise EvaluationError("--policy is empty: name at least one policy file or rule")
@@ -323,11 +330,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return summary
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, provider: DayAheadProvider | None = None) -> int:
+    """The CLI; 0 when done, 2 on bad input (one line naming it, nothing written)."""
     args = build_parser().parse_args(argv)
     torch.set_num_threads(1)
     try:
-        summary = run(args)
+        summary = run(args, provider)
     except (EvaluationError, ScenarioError) as exc:
         print(f"scripts/evaluate: {exc}", file=sys.stderr)
         return 2

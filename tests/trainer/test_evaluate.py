@@ -1,0 +1,177 @@
+"""scripts/evaluate on a short December day for every kind of method, and its bad input; the
+learning report's summary from run folders."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import OVERRIDES, SCENARIO, SET_ARGS, TRAIN_DAYS
+
+from lapg_trainer import report
+from lapg_trainer.config import TrainConfig
+from lapg_trainer.evaluate import (
+    COLUMNS,
+    EvaluationError,
+    StackedPolicies,
+    main,
+    parse_eval_days,
+)
+from lapg_trainer.train import Trainer, make_env
+from lapg_trainer.train import main as train_main
+from tso_node.schedules import DayAheadProvider
+from tsodso_core.scenario import load_scenario
+
+DAY = "2016-12-03"
+
+
+def _train(out: Path, provider: DayAheadProvider, algo: str, seed: int = 1) -> Path:
+    argv = [
+        "--scenario",
+        str(SCENARIO),
+        *SET_ARGS,
+        "--days",
+        *(d.isoformat() for d in TRAIN_DAYS),
+        "--algo",
+        algo,
+        "--episodes",
+        "2",
+        "--seed",
+        str(seed),
+        "--out-dir",
+        str(out),
+        "--no-progress",
+    ]
+    assert train_main(argv, provider=provider) == 0
+    return next(out.iterdir())
+
+
+def _evaluate(out: Path, provider: DayAheadProvider, policies: str, days: str = DAY) -> int:
+    argv = ["--scenario", str(SCENARIO), *SET_ARGS, "--policy", policies]
+    return main([*argv, "--days", days, "--out", str(out), "--no-progress"], provider=provider)
+
+
+def test_every_method_kind_on_one_day(tmp_path: Path, provider: DayAheadProvider) -> None:
+    shared = _train(tmp_path / "la", provider, "la-dppo") / "policy.pt"
+    ppo = _train(tmp_path / "ppo", provider, "ppo") / "ppo_policies.pt"
+    methods = [str(shared), str(ppo), "rule:uncoordinated", "rule:price_following"]
+    out = tmp_path / "eval"
+    assert _evaluate(out, provider, ",".join(methods)) == 0
+    with (out / "evaluation.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == list(COLUMNS)
+    assert [r["method"] for r in rows] == methods and {r["day"] for r in rows} == {DAY}
+    for r in rows:
+        parts = [float(r[k]) for k in ("fr_revenue_gbp", "p_revenue_gbp", "q_revenue_gbp")]
+        total, penalty = float(r["total_gbp"]), float(r["penalty_gbp"])
+        assert total == pytest.approx(sum(parts) - penalty, abs=1e-9)
+        assert float(r["total_without_penalty_gbp"]) == pytest.approx(total + penalty)
+        assert float(r["per_ev_gbp"]) == pytest.approx(total / 8)
+    by = {r["method"]: r for r in rows}
+    # Uncoordinated charging offers no FR and pays the whole penalty on the scheduled reserve.
+    assert float(by["rule:uncoordinated"]["fr_revenue_gbp"]) == 0.0
+    assert float(by["rule:uncoordinated"]["penalty_gbp"]) > 0.0
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["methods"]) == methods and summary["days"] == [DAY]
+    assert (out / "cumulative_revenue.png").stat().st_size > 1000
+
+
+def test_ppo_policies_act_as_the_trained_learner(tmp_path: Path, provider) -> None:
+    """The evaluated PPO file acts as the learner that wrote it (each EV its own network)."""
+    scenario = load_scenario(SCENARIO, OVERRIDES)
+    env = make_env(scenario, list(TRAIN_DAYS), provider)
+    cfg = TrainConfig.from_section(scenario["train"], 0).replace(algo="ppo", seed=2)
+    trainer = Trainer(scenario, cfg, tmp_path / "run", TRAIN_DAYS, env, "test", progress=False)
+    (tmp_path / "run").mkdir()
+    trainer.step()
+    trainer.finish()
+    blob = torch.load(tmp_path / "run" / "ppo_policies.pt", weights_only=True)
+    # Agent ids given in another order pick the matching networks.
+    ids = list(env.core.agent_ids)[::-1]
+    stacked = StackedPolicies(blob, ids, env.core.obs_layout)
+    obs, _ = env.core.reset_arrays(day=TRAIN_DAYS[0])
+    want = trainer.learner.act_deterministic(obs).actions
+    np.testing.assert_allclose(stacked.act(obs[::-1]), want[::-1], atol=1e-6)
+    with pytest.raises(EvaluationError, match="another fleet"):
+        StackedPolicies(blob, ["ev999"], env.core.obs_layout)
+
+
+@pytest.mark.parametrize(
+    ("policies", "days", "why"),
+    [
+        ("missing.pt", DAY, "neither a rule"),
+        ("rule:fancy", DAY, "unknown rule"),
+        ("rule:uncoordinated", "2016-11-30", "not a test day"),
+        ("rule:uncoordinated", "2016-12-40", "not YYYY-MM-DD"),
+    ],
+)
+def test_bad_input_is_one_line_and_writes_nothing(
+    tmp_path: Path, provider, capsys, policies: str, days: str, why: str
+) -> None:
+    out = tmp_path / "eval"
+    assert _evaluate(out, provider, policies, days) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and why in err[0]
+    assert not out.exists()
+
+
+def test_an_existing_evaluation_is_not_overwritten(tmp_path: Path, provider, capsys) -> None:
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / "evaluation.csv").write_text("kept\n")
+    assert _evaluate(out, provider, "rule:uncoordinated") == 2
+    assert "another --out" in capsys.readouterr().err
+    assert (out / "evaluation.csv").read_text() == "kept\n"
+
+
+def test_december_is_all_31_test_days() -> None:
+    days = parse_eval_days("december")
+    assert len(days) == 31 and days[0].isoformat() == "2016-12-01"
+
+
+# ----------------------------------------------------------------------------- report
+def _fake_run(root: Path, algo: str, seed: int, rewards: list[float], uploads: list[int]) -> Path:
+    """A run folder as scripts/train leaves it (train.json, metrics.csv, a final policy file)."""
+    d = root / f"{algo}-{seed}"
+    d.mkdir(parents=True)
+    n = len(rewards)
+    info = {"command": f"scripts/train --algo {algo}", "config": {"algo": algo, "seed": seed}}
+    info["config"]["iterations"] = n
+    (d / "train.json").write_text(json.dumps(info))
+    with (d / "metrics.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["iteration", "reward_total_gbp", "uploads", "upload_bytes", "wall_s"])
+        for k in range(n):
+            w.writerow([k + 1, rewards[k], uploads[k], 10 * uploads[k], 0.5])
+    (d / ("ppo_policies.pt" if algo == "ppo" else "policy.pt")).write_bytes(b"x")
+    return d
+
+
+def test_report_summary_from_run_folders(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    n = 150
+    for seed, offset in ((0, 0.0), (1, 10.0)):
+        r = [float(k) + offset for k in range(n)]
+        _fake_run(runs, "la-dppo", seed, r, [40] * n)
+        _fake_run(runs, "dppo", seed, r, [120] * n)
+    unfinished = _fake_run(runs, "ppo", 0, [1.0] * 10, [120] * 10)
+    (unfinished / "ppo_policies.pt").unlink()
+    out = tmp_path / "report"
+    assert report.main(["--runs", str(runs), "--out", str(out)]) == 0
+    doc = json.loads((out / "summary.json").read_text())
+    la = doc["algorithms"]["la-dppo"]
+    assert la["iterations"] == n and la["seeds"] == [0, 1]
+    assert la["uploads"] == 40 * n and doc["algorithms"]["dppo"]["uploads"] == 120 * n
+    # Mean of the last 100 iterations (49..148 and 59..158), then over the seeds.
+    assert la["final_reward_gbp"] == pytest.approx((99.5 + 109.5) / 2)
+    assert "ppo" not in doc["algorithms"] and doc["not_finished"] == [str(unfinished)]
+    for png in ("reward_curves.png", "communication_rounds.png"):
+        assert (out / png).stat().st_size > 1000
+
+
+def test_running_mean() -> None:
+    np.testing.assert_allclose(report.running_mean(np.arange(5.0), 2), [0, 0.5, 1.5, 2.5, 3.5])
