@@ -115,6 +115,32 @@ def test_node_that_ends_the_run_stops_the_others(tmp_path: Path) -> None:
     assert sup.children[1].proc.returncode is not None
 
 
+LAST_ROW = """
+    import pathlib, sys, time
+    time.sleep(1.5)  # still settling the last tick when the DSO ends the run
+    pathlib.Path(sys.argv[1]).write_text("tick 95")
+"""
+
+
+def test_the_run_waits_for_nodes_that_finish_by_themselves(tmp_path: Path) -> None:
+    """An EV host's last row is written after the DSO's last tick; the run waits for it, and
+    only for as long as end_grace_s (without the flag the host is stopped before it)."""
+    for finishes, written in ((True, True), (False, False)):
+        out = tmp_path / f"row-{finishes}"
+        host = _spec("host", LAST_ROW, finishes_itself=finishes, required=False)
+        host.argv = [*host.argv, str(out)]
+        dso = _spec("dso", "print('day complete', flush=True)", ends_run=True)
+        sup = Supervisor([dso, host], tmp_path / "params", on_line=lambda n, line: None)
+        assert sup.run().exit_code == 0
+        assert out.exists() is written
+    hung = _spec("host", "import time; time.sleep(600)", finishes_itself=True, required=False)
+    dso = _spec("dso", "pass", ends_run=True)
+    start = time.monotonic()
+    sup = Supervisor([dso, hung], tmp_path / "p2", on_line=lambda n, line: None, end_grace_s=0.5)
+    assert sup.run().exit_code == 0
+    assert time.monotonic() - start < 10 and sup.children[1].proc.returncode is not None
+
+
 def test_optional_node_failure_does_not_stop_the_run(tmp_path: Path) -> None:
     flaky = _spec("flaky", "import sys; sys.exit(1)", required=False)
     main = _spec("main", "import time; time.sleep(1.0)", ends_run=True)

@@ -32,7 +32,7 @@ from ev_agents.host import (
 )
 from ev_agents.network import set_torch_threads
 from tsodso_core.clock import tick_of
-from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters, spin_node
+from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, NodeFinished, declare_parameters, spin_node
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
@@ -73,6 +73,10 @@ PARAMETERS = {
 
 class EvHostNode(Node):
     """Thin ROS wrapper of :class:`ev_agents.host.EvHost`."""
+
+    # Exit (code 0) once the day's last tick is settled and written, so that the launcher,
+    # which waits for the hosts after the DSO's last tick, never stops one before its last row.
+    EXIT_AFTER_DAY = True
 
     def __init__(self) -> None:
         super().__init__("ev_host")
@@ -231,6 +235,9 @@ class EvHostNode(Node):
             deferred_tick, stamp = self.deferred
             self.deferred = None
             self._act(deferred_tick, stamp)
+        if self.EXIT_AFTER_DAY and tick == self.host.n_ticks - 1:
+            self.get_logger().info(f"day settled ({self.host.n_ticks} ticks): exiting")
+            raise NodeFinished
 
     # --- policy swap ------------------------------------------------------------------------
     def _swap(self, spec: str) -> tuple[bool, str, str]:

@@ -37,6 +37,8 @@ from .edge import EdgeError, EdgeLearner, EdgeResult
 class EdgeHostNode(EvHostNode):
     """EV host + the agent side of LAPG (memories, Condition 1, uploads)."""
 
+    EXIT_AFTER_DAY = False  # one day per iteration, until the trainer's last
+
     def __init__(self) -> None:
         super().__init__()
         fleet = fleet_from_scenario(self.scenario)

@@ -117,6 +117,7 @@ def _ev_hosts(
     if ev["n_ev"] == 0:
         return []
     base = {**common, "policy_path": ev["policy"], "policy_dir": ev["policy_dir"]}
+    finishes = module == "ev_agents.node"  # a run-mode host exits after the day's last tick
     stations = [s["name"] for s in scenario["dso"]["stations"]]
     if ev["hosts"] == "per_station":
         return [
@@ -125,6 +126,7 @@ def _ev_hosts(
                 module=module,
                 parameters={**base, "stations": s},
                 required=False,
+                finishes_itself=finishes,
             )
             for s in stations
         ]
@@ -135,6 +137,7 @@ def _ev_hosts(
             module=module,
             parameters={**base, "stations": ",".join(stations), "ev_ids": ev_id},
             required=False,
+            finishes_itself=finishes,
         )
         for ev_id in fleet.agent_ids
     ]

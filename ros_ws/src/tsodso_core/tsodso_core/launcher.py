@@ -34,6 +34,9 @@ class NodeSpec:
     parameters: dict[str, Any] = field(default_factory=dict)
     required: bool = True  # its failure stops the run
     ends_run: bool = False  # its clean exit completes the run
+    # Exits by itself after the run's last tick; awaited (up to end_grace_s) once the run is
+    # complete, before the others are stopped (an EV host writing its last tick's rows).
+    finishes_itself: bool = False
     argv: list[str] | None = None  # explicit command (tests); default: python -m module
     # Start only once node start_after[0] has logged a line containing start_after[1]
     # (e.g. the DSO after the TSO published its schedule).
@@ -133,6 +136,7 @@ class Supervisor:
         grace_sigint_s: float = 5.0,
         grace_sigterm_s: float = 3.0,
         tail: int = 20,
+        end_grace_s: float = 10.0,
     ) -> None:
         self.specs = list(specs)
         self.params_dir = params_dir
@@ -141,6 +145,7 @@ class Supervisor:
         self.grace_sigint_s = grace_sigint_s
         self.grace_sigterm_s = grace_sigterm_s
         self.tail = tail
+        self.end_grace_s = end_grace_s
         self.children: list[_Child] = []
         self._lines: queue.Queue = queue.Queue()
         self._stop = threading.Event()
@@ -202,10 +207,18 @@ class Supervisor:
                         list(child.tail),
                     )
                 if code == 0 and child.spec.ends_run:
+                    self._await_finishers()
                     return Outcome(0, f"node '{child.spec.name}' completed the run")
             if not self._pending and all(c.proc.poll() is not None for c in self.children):
                 return Outcome(0, "every node exited")
         return Outcome(130, f"stopped: {self._stop_reason}")
+
+    def _await_finishers(self) -> None:
+        """Give the nodes that finish by themselves up to ``end_grace_s`` to do so."""
+        waiting = [c for c in self.children if c.spec.finishes_itself]
+        deadline = time.monotonic() + self.end_grace_s
+        while time.monotonic() < deadline and any(c.proc.poll() is None for c in waiting):
+            self._drain(timeout_s=0.05)
 
     def _drain(self, timeout_s: float = 0.0) -> None:
         deadline = time.monotonic() + timeout_s

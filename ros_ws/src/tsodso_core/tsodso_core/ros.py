@@ -31,6 +31,11 @@ QOS_LATCHED = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
 )
 
+
+class NodeFinished(Exception):  # noqa: N818 (a clean end, not an error)
+    """Raised in a callback when the node's work is done: ``spin_node`` then exits 0."""
+
+
 # name -> (ParameterType, default, description)
 ParameterTable = dict[str, tuple[int, Any, str]]
 
@@ -52,7 +57,8 @@ def spin_node(
     """Run a node until shutdown (the Jazzy pattern); return the process exit code.
 
     ``start`` runs once before spinning (e.g. the first solve); an exception of ``errors`` is
-    printed as one ``<node>: error: …`` line and exits 1; Ctrl-C and external shutdown exit 0.
+    printed as one ``<node>: error: …`` line and exits 1; Ctrl-C, external shutdown and
+    :class:`NodeFinished` exit 0.
     """
     rclpy.init(args=args)
     node = None
@@ -62,7 +68,7 @@ def spin_node(
         if start is not None:
             start(node)
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException, NodeFinished):
         code = 0
     except errors as exc:
         print(f"{program}: error: {exc}", file=sys.stderr, flush=True)
