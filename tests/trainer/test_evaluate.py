@@ -175,3 +175,13 @@ def test_report_summary_from_run_folders(tmp_path: Path) -> None:
 
 def test_running_mean() -> None:
     np.testing.assert_allclose(report.running_mean(np.arange(5.0), 2), [0, 0.5, 1.5, 2.5, 3.5])
+
+
+def test_report_keeps_each_runs_small_files(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    _fake_run(runs, "dppo", 3, [1.0, 2.0], [120, 120])
+    out = tmp_path / "report"
+    assert report.main(["--runs", str(runs), "--out", str(out)]) == 0
+    kept = out / "runs" / "dppo-seed3"
+    assert (kept / "metrics.csv").read_text() == (runs / "dppo-3" / "metrics.csv").read_text()
+    assert sorted(p.name for p in kept.iterdir()) == ["metrics.csv", "train.json"]

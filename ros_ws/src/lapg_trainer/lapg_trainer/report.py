@@ -12,7 +12,9 @@ Reads every finished run folder under ``--runs`` (``train.json``, ``metrics.csv`
   deterministically, cumulative over the days; the mean over the seeds and each seed's);
 * ``reward_curves.png``: the day's reward summed over EVs (running mean over 100 iterations),
   the mean over seeds with a min–max band over seeds;
-* ``communication_rounds.png``: the uploads (agent → trainer rounds) of each algorithm.
+* ``communication_rounds.png``: the uploads (agent → trainer rounds) of each algorithm;
+* ``runs/<algo>-seed<k>/``: each run's ``metrics.csv`` and ``train.json`` (small; the
+  checkpoints and policies stay in the run folders), so the report can be rebuilt from it.
 
 Only runs that reached the same number of iterations are compared; a run still going is left
 out and named.
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shutil
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -184,6 +187,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = {algo: algo_summary(rs) for algo, rs in groups.items()}
+    for r in runs:
+        keep = out / "runs" / f"{r['algo']}-seed{r['seed']}"
+        keep.mkdir(parents=True, exist_ok=True)
+        for name in ("metrics.csv", "train.json"):
+            shutil.copyfile(r["dir"] / name, keep / name)
     if args.evaluate:
         for algo, rs in groups.items():
             per_seed = december_revenue(rs, args.scenario, out / "december", not args.no_progress)
