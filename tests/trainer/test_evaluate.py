@@ -16,6 +16,7 @@ from lapg_trainer import report
 from lapg_trainer.config import TrainConfig
 from lapg_trainer.evaluate import (
     COLUMNS,
+    FREQ_COLUMNS,
     EvaluationError,
     StackedPolicies,
     main,
@@ -75,6 +76,23 @@ def test_every_method_kind_on_one_day(tmp_path: Path, provider: DayAheadProvider
     # Uncoordinated charging offers no FR and pays the whole penalty on the scheduled reserve.
     assert float(by["rule:uncoordinated"]["fr_revenue_gbp"]) == 0.0
     assert float(by["rule:uncoordinated"]["penalty_gbp"]) > 0.0
+    # Per period: the nadir after the largest infeed loss with FR as scheduled and as delivered.
+    with (out / "frequency.csv").open() as fh:
+        freq = list(csv.DictReader(fh))
+    assert list(freq[0]) == list(FREQ_COLUMNS) and len(freq) == len(methods) * 16
+    for name in methods:
+        mine = [f for f in freq if f["method"] == name]
+        assert [int(f["period"]) for f in mine] == list(range(16))
+        low = min(float(f["nadir_delivered_hz"]) for f in mine)
+        assert float(by[name]["nadir_delivered_min_hz"]) == pytest.approx(low)
+        limit = float(mine[0]["nadir_limit_hz"])
+        below = sum(float(f["nadir_delivered_hz"]) < limit - 1e-3 for f in mine)
+        assert int(by[name]["n_periods_nadir_below_limit_delivered"]) == below
+    # The TSO's schedule is secure with the scheduled EV FR; uncoordinated EVs deliver none.
+    unco = [f for f in freq if f["method"] == "rule:uncoordinated"]
+    assert all(float(f["ev_reserve_delivered_mw"]) == 0.0 for f in unco)
+    assert all(float(f["nadir_scheduled_hz"]) >= float(f["nadir_limit_hz"]) - 1e-3 for f in unco)
+    assert all(float(f["nadir_delivered_hz"]) <= float(f["nadir_scheduled_hz"]) for f in unco)
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["methods"]) == methods and summary["days"] == [DAY]
     assert (out / "cumulative_revenue.png").stat().st_size > 1000

@@ -3,7 +3,9 @@
 ``scripts/evaluate --policy A,B,… --days december`` runs every method through the same
 environment the trainer uses (``tsodso_env.env.VectorEnvCore``), acting with the mean action of a
 trained policy (no sampling), and writes ``evaluation.csv`` (one row per method and day),
-``summary.json`` (cumulative per method) and ``cumulative_revenue.png``.
+``frequency.csv`` (per method, day and period: nadir and RoCoF after the largest infeed loss
+with the EVs' FR as scheduled and as delivered), ``summary.json`` (cumulative per method) and
+``cumulative_revenue.png``.
 
 Methods (``--policy``, comma-separated):
 
@@ -38,6 +40,8 @@ from dso_node.profiles import days_of_split
 from ev_agents.checkpoint import PolicyFileError, load_policy
 from ev_agents.network import ActorCritic, PolicyStep, raw_to_env_actions
 from ev_agents.rules import RULE_POLICIES, make_rule_policy
+from tso_node.frequency import simulate_schedule_period
+from tso_node.result import DayAheadResult
 from tso_node.schedules import DayAheadProvider
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
@@ -61,8 +65,24 @@ COLUMNS = (
     "per_ev_gbp",
     "n_voltage_violations",
     "user_satisfaction",
+    "nadir_scheduled_min_hz",
+    "nadir_delivered_min_hz",
+    "n_periods_nadir_below_limit_delivered",
+    "rocof_max_hz_per_s",
     "decision_ms_p50",
     "decision_ms_p99",
+)
+FREQ_COLUMNS = (
+    "method",
+    "day",
+    "period",
+    "ev_reserve_scheduled_mw",
+    "ev_reserve_delivered_mw",
+    "nadir_scheduled_hz",
+    "nadir_delivered_hz",
+    "nadir_limit_hz",
+    "rocof_hz_per_s",
+    "rocof_limit_hz_per_s",
 )
 
 
@@ -173,12 +193,44 @@ def as_act_fn(method: Method) -> ActFn:
 
 
 # ------------------------------------------------------------------------------- days
-def evaluate_day(core: VectorEnvCore, method: Method, day: dt.date) -> dict[str, Any]:
-    """One day with ``method``: the revenue parts over EVs and ticks, and what it cost to act."""
+def frequency_rows(
+    result: DayAheadResult, fr_kw: np.ndarray, cohort_size: float
+) -> list[dict[str, Any]]:
+    """Per period: nadir and RoCoF after the largest infeed loss (P^L) with the EVs' FR as the
+    TSO scheduled it (R̃) and as the EVs delivered it in real time (R, (T, n) kW per vehicle,
+    times ``cohort_size`` vehicles per agent), ``tso_node.frequency``."""
+    rows = []
+    for t in range(fr_kw.shape[0]):
+        sched = simulate_schedule_period(result, t)
+        real = simulate_schedule_period(
+            result, t, ev_delivered_kw=fr_kw[t], cohort_size=cohort_size
+        )
+        rows.append(
+            {
+                "period": t,
+                "ev_reserve_scheduled_mw": float(result.ev_reserve_mw[t]),
+                "ev_reserve_delivered_mw": float(np.clip(fr_kw[t], 0, None).sum())
+                * cohort_size
+                / 1e3,
+                "nadir_scheduled_hz": float(sched.nadir_hz),
+                "nadir_delivered_hz": float(real.nadir_hz),
+                "nadir_limit_hz": float(sched.nadir_limit_hz),
+                "rocof_hz_per_s": float(sched.rocof_hz_per_s),
+                "rocof_limit_hz_per_s": float(sched.rocof_limit_hz_per_s),
+            }
+        )
+    return rows
+
+
+def evaluate_day(
+    core: VectorEnvCore, method: Method, day: dt.date
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """One day with ``method``: the revenue parts over EVs and ticks, what it cost to act, and
+    the frequency after the largest infeed loss in every period (the second value)."""
     obs, _ = core.reset_arrays(day=day)
     method.begin_day(core)
     sums = dict.fromkeys(PARTS, 0.0)
-    total, n_viol, decide_ms = 0.0, 0, []
+    total, n_viol, decide_ms, fr_kw = 0.0, 0, [], []
     done, info = False, {}
     while not done:
         t0 = time.perf_counter()
@@ -189,8 +241,14 @@ def evaluate_day(core: VectorEnvCore, method: Method, day: dt.date) -> dict[str,
         for k in PARTS:
             sums[k] += float(np.sum(info["reward"][k]))
         n_viol += int(info["grid"]["n_voltage_violations"])
+        fr_kw.append(np.asarray(info["dispatch"]["fr_kw"], dtype=float))
     end = info["end_of_day"]
-    return {
+    result = core.provider.result(core.fleet.forecast(core.fleet.day(day)), day, core.n_ticks)
+    freq = frequency_rows(result, np.stack(fr_kw), core.fleet.config.cohort_size)
+    for r in freq:
+        r.update(method=method.name, day=day.isoformat())
+    below = [r for r in freq if r["nadir_delivered_hz"] < r["nadir_limit_hz"] - 1e-3]
+    row = {
         "method": method.name,
         "day": day.isoformat(),
         "total_gbp": total,
@@ -202,9 +260,14 @@ def evaluate_day(core: VectorEnvCore, method: Method, day: dt.date) -> dict[str,
         "per_ev_gbp": total / core.n,
         "n_voltage_violations": n_viol,
         "user_satisfaction": float(end["user_satisfaction"]),
+        "nadir_scheduled_min_hz": min(r["nadir_scheduled_hz"] for r in freq),
+        "nadir_delivered_min_hz": min(r["nadir_delivered_hz"] for r in freq),
+        "n_periods_nadir_below_limit_delivered": len(below),
+        "rocof_max_hz_per_s": max(r["rocof_hz_per_s"] for r in freq),
         "decision_ms_p50": float(np.percentile(decide_ms, 50)),
         "decision_ms_p99": float(np.percentile(decide_ms, 99)),
     }
+    return row, freq
 
 
 def parse_eval_days(text: str) -> list[dt.date]:
@@ -239,6 +302,9 @@ def summarise(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "days": len(mine),
             **{f"cumulative_{k}" if k.endswith("_gbp") else k: v for k, v in agg.items()},
             "mean_user_satisfaction": float(np.mean([r["user_satisfaction"] for r in mine])),
+            "nadir_scheduled_min_hz": min(r["nadir_scheduled_min_hz"] for r in mine),
+            "nadir_delivered_min_hz": min(r["nadir_delivered_min_hz"] for r in mine),
+            "rocof_max_hz_per_s": max(r["rocof_max_hz_per_s"] for r in mine),
             "decision_ms_p50": float(np.median([r["decision_ms_p50"] for r in mine])),
             "decision_ms_p99": float(np.max([r["decision_ms_p99"] for r in mine])),
         }
@@ -307,18 +373,21 @@ def run(args: argparse.Namespace, provider: DayAheadProvider | None = None) -> d
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
     csv = CsvAppender(out / "evaluation.csv", COLUMNS)
+    freq_csv = CsvAppender(out / "frequency.csv", FREQ_COLUMNS)
     bar = tqdm(total=len(methods) * len(days), disable=args.no_progress, file=sys.stderr)
     try:
         for m in methods:
             for day in days:
                 bar.set_description(f"{Path(m.name).name} {day}")
-                row = evaluate_day(env.core, m, day)
+                row, freq = evaluate_day(env.core, m, day)
                 rows.append(row)
                 csv.write_rows([[row[c] for c in COLUMNS]])
+                freq_csv.write_rows([[f[c] for c in FREQ_COLUMNS] for f in freq])
                 bar.update(1)
     finally:
         bar.close()
         csv.close()
+        freq_csv.close()
     summary = {
         "scenario": scenario.get("name", ""),
         "days": [d.isoformat() for d in days],
