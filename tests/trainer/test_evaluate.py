@@ -12,13 +12,13 @@ import pytest
 import torch
 from conftest import OVERRIDES, SCENARIO, SET_ARGS, TRAIN_DAYS
 
+from ev_agents.checkpoint import PolicyFileError, load_policy_set, policy_sha256
+from ev_agents.host import PolicyRefusedError, load_checked_policy
 from lapg_trainer import report
 from lapg_trainer.config import TrainConfig
 from lapg_trainer.evaluate import (
     COLUMNS,
     FREQ_COLUMNS,
-    EvaluationError,
-    StackedPolicies,
     main,
     parse_eval_days,
 )
@@ -98,24 +98,34 @@ def test_every_method_kind_on_one_day(tmp_path: Path, provider: DayAheadProvider
     assert (out / "cumulative_revenue.png").stat().st_size > 1000
 
 
-def test_ppo_policies_act_as_the_trained_learner(tmp_path: Path, provider) -> None:
-    """The evaluated PPO file acts as the learner that wrote it (each EV its own network)."""
+def test_ppo_policy_set_acts_as_the_trained_learner(tmp_path: Path, provider) -> None:
+    """PPO's file (one network per EV) acts as the learner that wrote it, for any subset and
+    order of EVs, loads into a host as it is, and is refused for another fleet or when altered."""
     scenario = load_scenario(SCENARIO, OVERRIDES)
     env = make_env(scenario, list(TRAIN_DAYS), provider)
     cfg = TrainConfig.from_section(scenario["train"], 0).replace(algo="ppo", seed=2)
-    trainer = Trainer(scenario, cfg, tmp_path / "run", TRAIN_DAYS, env, "test", progress=False)
-    (tmp_path / "run").mkdir()
+    run = tmp_path / "policies"
+    run.mkdir()
+    trainer = Trainer(scenario, cfg, run, TRAIN_DAYS, env, "test", progress=False)
     trainer.step()
     trainer.finish()
-    blob = torch.load(tmp_path / "run" / "ppo_policies.pt", weights_only=True)
-    # Agent ids given in another order pick the matching networks.
-    ids = list(env.core.agent_ids)[::-1]
-    stacked = StackedPolicies(blob, ids, env.core.obs_layout)
+    path = run / "ppo_policies.pt"
     obs, _ = env.core.reset_arrays(day=TRAIN_DAYS[0])
     want = trainer.learner.act_deterministic(obs).actions
-    np.testing.assert_allclose(stacked.act(obs[::-1]), want[::-1], atol=1e-6)
-    with pytest.raises(EvaluationError, match="another fleet"):
-        StackedPolicies(blob, ["ev999"], env.core.obs_layout)
+    ids = list(env.core.agent_ids)
+    policy_set = load_policy_set(path, ids[::-1], env.core.obs_layout)
+    np.testing.assert_allclose(policy_set.act(obs[::-1]), want[::-1], atol=1e-6)
+    # An EV host holding EVs 5 and 2 gets their two networks (the host's own check).
+    host_policy, sha = load_checked_policy(path.name, run, [ids[5], ids[2]])
+    np.testing.assert_allclose(host_policy.act(obs[[5, 2]]), want[[5, 2]], atol=1e-6)
+    assert sha == policy_sha256(path)
+    with pytest.raises(PolicyRefusedError, match="another fleet"):
+        load_checked_policy(path.name, run, ["ev999"])
+    blob = torch.load(path, weights_only=True)
+    blob["state_dict"]["mean_head.bias"][0, 0] += 1.0
+    torch.save(blob, run / "altered.pt")
+    with pytest.raises(PolicyFileError, match="altered"):
+        load_policy_set(run / "altered.pt")
 
 
 @pytest.mark.parametrize(

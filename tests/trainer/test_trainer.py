@@ -49,7 +49,7 @@ def _rows(run: Path) -> list[dict[str, str]]:
 
 def _final_state(run: Path, algo: str) -> dict[str, torch.Tensor]:
     if algo == "ppo":
-        return torch.load(run / "ppo_policies.pt", weights_only=True)["params"]
+        return torch.load(run / "ppo_policies.pt", weights_only=True)["state_dict"]
     return load_policy(run / "policy.pt").state_dict()
 
 

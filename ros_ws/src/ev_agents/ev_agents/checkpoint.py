@@ -1,5 +1,6 @@
-"""The policy checkpoint format (``save_policy``/``load_policy``) and the flat parameter vector
-that ``PolicyParameters.msg`` and ``UploadInnovation.srv`` carry.
+"""The policy checkpoint formats (``save_policy``/``load_policy`` for one shared network,
+``save_policy_set``/``load_policy_set`` for one network per EV, as independent PPO trains) and
+the flat parameter vector that ``PolicyParameters.msg`` and ``UploadInnovation.srv`` carry.
 
 A checkpoint is ``{"format", "version", "state_dict", "metadata"}`` written with torch.save and
 read with ``torch.load(weights_only=True)``. The flat vector is every tensor of
@@ -19,14 +20,18 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch.func import functional_call, vmap
 
 from tsodso_core.runfolder import atomic_write_bytes
 
 from .dispatch import ACTION_DIM
-from .network import ACTION_LAYOUT, ActorCritic
+from .network import ACTION_LAYOUT, ActorCritic, raw_to_env_actions
+from .observation import check_obs
 
 CHECKPOINT_FORMAT = "tsodso-ev-policy"
 CHECKPOINT_VERSION = 1
+POLICY_SET_FORMAT = "tsodso-ev-policy-set"
+POLICY_SET_VERSION = 1
 
 
 class PolicyFileError(ValueError):
@@ -110,10 +115,17 @@ def load_policy(
     The returned policy carries the file's metadata in ``policy.metadata``.
     """
     p = Path(path)
+    return _policy_from_blob(
+        p, _read_blob(p), expected_obs_dim, expected_obs_layout, expected_act_dim
+    )
+
+
+def _read_blob(p: Path) -> Any:
+    """The file's object, read with ``weights_only=True``; one clear error when it cannot be."""
     if not p.is_file():
         raise PolicyFileError(f"policy file {p} does not exist; train one or fix the path")
     try:
-        blob = torch.load(p, map_location="cpu", weights_only=True)
+        return torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:
         # torch's own message advises weights_only=False, i.e. running the file's code: never.
         raise PolicyFileError(
@@ -121,6 +133,15 @@ def load_policy(
             "while reading it); refusing it — export the policy with "
             "ev_agents.checkpoint.save_policy"
         ) from None
+
+
+def _policy_from_blob(
+    p: Path,
+    blob: Any,
+    expected_obs_dim: int | None,
+    expected_obs_layout: Sequence[str] | None,
+    expected_act_dim: int,
+) -> ActorCritic:
     if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
         raise PolicyFileError(f"{p} is not a {CHECKPOINT_FORMAT!r} checkpoint (save_policy)")
     if blob.get("version") != CHECKPOINT_VERSION:
@@ -198,6 +219,198 @@ def policy_sha256(path: str | os.PathLike[str]) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+# --------------------------------------------------------------------------------------------
+# a set of per-EV policies (independent PPO): one actor-critic per agent, stacked
+
+
+class PolicySet:
+    """One actor-critic per EV, acting all at once (one vmapped forward), in ``agent_ids`` order.
+
+    ``act`` has the ``Policy`` interface of ``ev_agents.network``: observations (n, d) of exactly
+    these agents, in this order, give their env actions (n, 3).
+    """
+
+    def __init__(
+        self,
+        obs_layout: Sequence[str],
+        hidden_sizes: Sequence[int],
+        agent_ids: Sequence[str],
+        state: Mapping[str, torch.Tensor],
+        metadata: Mapping[str, Any],
+    ) -> None:
+        self.model = ActorCritic(obs_layout, hidden_sizes)
+        self.obs_layout, self.obs_dim = self.model.obs_layout, self.model.obs_dim
+        self.agent_ids = tuple(agent_ids)
+        self.params = {k: state[k] for k, _ in self.model.named_parameters()}
+        self.norm = {k: state[f"obs_norm.{k}"].to(torch.float64) for k in ("mean", "var", "count")}
+        # Inside the functional call the network's own norm is the identity (count 0).
+        self.buffers = {k: torch.zeros_like(b) for k, b in self.model.named_buffers()}
+        self.buffers["obs_norm.var"] = torch.ones_like(self.buffers["obs_norm.var"])
+        self.metadata = dict(metadata)
+
+    def _normalised(self, o: torch.Tensor) -> torch.Tensor:
+        """Each agent's observation through its own running moments (raw where it has none)."""
+        clip, eps = self.model.obs_norm.clip, self.model.obs_norm.eps
+        z = (o.double() - self.norm["mean"]) / torch.sqrt(self.norm["var"] + eps)
+        z = z.clamp(-clip, clip).to(o.dtype)
+        return torch.where((self.norm["count"] == 0)[:, None], o, z)
+
+    @torch.inference_mode()
+    def act(
+        self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None
+    ) -> np.ndarray:
+        o = torch.from_numpy(check_obs(obs, self.obs_dim))
+        if o.shape[0] != len(self.agent_ids):
+            raise ValueError(
+                f"this policy set acts for {len(self.agent_ids)} EVs, got {o.shape[0]} observations"
+            )
+
+        def one(p: Mapping[str, torch.Tensor], x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+            return functional_call(self.model, (p, self.buffers), (x[None],))
+
+        mean, std, _ = vmap(one)(self.params, self._normalised(o))
+        mean, std = mean[:, 0], std[:, 0]
+        if deterministic:
+            u = mean
+        else:
+            if generator is None:
+                raise ValueError("stochastic act needs a seeded torch.Generator (generator=...)")
+            u = mean + std * torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        return raw_to_env_actions(u.double().numpy())
+
+
+def save_policy_set(
+    path: str | os.PathLike[str],
+    agent_ids: Sequence[str],
+    state: Mapping[str, torch.Tensor],
+    obs_layout: Sequence[str],
+    hidden_sizes: Sequence[int],
+    metadata: Mapping[str, Any],
+) -> Path:
+    """Write one actor-critic per agent: every ``ActorCritic.state_dict()`` tensor with a leading
+    agent axis (``agent_ids`` order), with the provenance of ``save_policy``; atomically."""
+    missing = [k for k in _REQUIRED_META if k not in metadata]
+    if missing:
+        raise ValueError(f"policy metadata lacks {missing} (provenance of the checkpoint)")
+    ids = [str(a) for a in agent_ids]
+    stacked = {k: v.detach().cpu().clone() for k, v in state.items()}
+    _check_set_state(Path(path), stacked, len(ids), tuple(obs_layout), tuple(hidden_sizes))
+    meta: dict[str, Any] = dict(metadata)
+    meta.update(
+        obs_layout=list(obs_layout),
+        action_layout=list(ACTION_LAYOUT),
+        obs_dim=len(obs_layout),
+        act_dim=ACTION_DIM,
+        hidden_sizes=[int(h) for h in hidden_sizes],
+        n_agents=len(ids),
+        action_mapping="u clipped to [-1,1]; a_fr=(u0+1)/2, a_p=u1, a_q=u2",
+        created_utc=meta.get("created_utc")
+        or dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        state_dict_sha256=state_dict_sha256(stacked),
+    )
+    _check_plain(meta, "metadata")
+    blob = {
+        "format": POLICY_SET_FORMAT,
+        "version": POLICY_SET_VERSION,
+        "agent_ids": ids,
+        "state_dict": stacked,
+        "metadata": meta,
+    }
+    buf = io.BytesIO()
+    torch.save(blob, buf)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def _check_set_state(
+    p: Path, state: Mapping[str, Any], n: int, layout: tuple[str, ...], hidden: tuple[int, ...]
+) -> None:
+    try:
+        want = ActorCritic(layout, hidden).state_dict()
+    except (TypeError, ValueError) as exc:
+        raise PolicyFileError(f"{p}: metadata describes no valid network ({exc})") from exc
+    if set(want) != set(state):
+        raise PolicyFileError(
+            f"{p}: state_dict keys differ (missing {sorted(set(want) - set(state))}, "
+            f"unexpected {sorted(set(state) - set(want))})"
+        )
+    for k, v in want.items():
+        t = state[k]
+        shape = (n, *v.shape)
+        if not isinstance(t, torch.Tensor) or tuple(t.shape) != shape:
+            got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t)
+            raise PolicyFileError(f"{p}: tensor {k!r} has shape {got}, expected {shape}")
+        if not torch.isfinite(t).all():
+            raise PolicyFileError(f"{p}: tensor {k!r} contains NaN or inf")
+
+
+def _policy_set_from_blob(
+    p: Path,
+    blob: dict[str, Any],
+    agent_ids: Sequence[str] | None,
+    expected_obs_layout: Sequence[str] | None,
+) -> PolicySet:
+    if blob.get("version") != POLICY_SET_VERSION:
+        raise PolicyFileError(
+            f"{p} has policy-set version {blob.get('version')!r}; this code reads "
+            f"{POLICY_SET_VERSION}"
+        )
+    meta, state, ids = blob.get("metadata"), blob.get("state_dict"), blob.get("agent_ids")
+    if not isinstance(meta, dict) or not isinstance(state, dict) or not isinstance(ids, list):
+        raise PolicyFileError(f"{p} lacks its metadata, state_dict or agent_ids")
+    for key in ("obs_layout", "hidden_sizes", "state_dict_sha256", *_REQUIRED_META):
+        if key not in meta:
+            raise PolicyFileError(f"{p}: metadata lacks {key!r}")
+    layout = tuple(meta["obs_layout"])
+    if expected_obs_layout is not None and layout != tuple(expected_obs_layout):
+        raise PolicyFileError(
+            f"{p} was trained on observation layout {list(layout)}, the caller uses "
+            f"{list(expected_obs_layout)}"
+        )
+    _check_set_state(p, state, len(ids), layout, tuple(meta["hidden_sizes"]))
+    if meta["state_dict_sha256"] != state_dict_sha256(state):
+        raise PolicyFileError(
+            f"{p}: the weights do not match the state_dict_sha256 in its "
+            "metadata (the file was altered or damaged); re-export it"
+        )
+    want = list(ids) if agent_ids is None else [str(a) for a in agent_ids]
+    missing = [a for a in want if a not in ids]
+    if missing:
+        raise PolicyFileError(
+            f"{p} holds no policy for EVs {missing[:3]}{'…' if len(missing) > 3 else ''}: it was "
+            "trained on another fleet; use it with the scenario it was trained on"
+        )
+    index = torch.as_tensor([ids.index(a) for a in want])
+    sub = {k: v[index].clone() for k, v in state.items()}
+    return PolicySet(layout, tuple(meta["hidden_sizes"]), want, sub, meta)
+
+
+def load_policy_set(
+    path: str | os.PathLike[str],
+    agent_ids: Sequence[str] | None = None,
+    expected_obs_layout: Sequence[str] | None = None,
+) -> PolicySet:
+    """Load a ``save_policy_set`` file for ``agent_ids`` (default all), in that order, checked."""
+    p = Path(path)
+    blob = _read_blob(p)
+    if not isinstance(blob, dict) or blob.get("format") != POLICY_SET_FORMAT:
+        raise PolicyFileError(f"{p} is not a {POLICY_SET_FORMAT!r} file (save_policy_set)")
+    return _policy_set_from_blob(p, blob, agent_ids, expected_obs_layout)
+
+
+def load_any_policy(
+    path: str | os.PathLike[str],
+    expected_obs_layout: Sequence[str] | None = None,
+    agent_ids: Sequence[str] | None = None,
+) -> ActorCritic | PolicySet:
+    """A shared policy (``save_policy``) or a per-EV set (``save_policy_set``) for
+    ``agent_ids``, whichever the file holds, read once and checked."""
+    p = Path(path)
+    blob = _read_blob(p)
+    if isinstance(blob, dict) and blob.get("format") == POLICY_SET_FORMAT:
+        return _policy_set_from_blob(p, blob, agent_ids, expected_obs_layout)
+    return _policy_from_blob(p, blob, None, expected_obs_layout, ACTION_DIM)
 
 
 # --------------------------------------------------------------------------------------------

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from dso_node.day import DsoDay, substation_prices
-from ev_agents.checkpoint import PolicyFileError, load_policy, policy_sha256
+from ev_agents.checkpoint import PolicyFileError, load_any_policy, policy_sha256
 from ev_agents.dispatch import TARGET_TOL_KWH, Dispatch, FleetDay, RewardBreakdown, reward
 from ev_agents.observation import OBS_LAYOUT, observe
 from ev_agents.rules import make_rule_policy
@@ -102,8 +102,15 @@ def rule_sha256(name: str) -> str:
     return hashlib.sha256(f"{RULE_PREFIX}{name}".encode()).hexdigest()
 
 
-def load_checked_policy(spec: str, policy_dir: Path) -> tuple[Any, str]:
-    """A policy from ``rule:<name>`` or a checkpoint inside ``policy_dir``, with its hash."""
+def load_checked_policy(
+    spec: str, policy_dir: Path, agent_ids: Sequence[str] | None = None
+) -> tuple[Any, str]:
+    """A policy from ``rule:<name>`` or a checkpoint inside ``policy_dir``, with its hash.
+
+    The checkpoint is one shared network (``save_policy``) or one network per EV
+    (``save_policy_set``, independent PPO), which must hold every EV of ``agent_ids`` and acts
+    for them in that order.
+    """
     if spec.startswith(RULE_PREFIX):
         name = spec[len(RULE_PREFIX) :]
         try:
@@ -121,7 +128,7 @@ def load_checked_policy(spec: str, policy_dir: Path) -> tuple[Any, str]:
     if not path.is_file():
         raise PolicyRefusedError(f"{path} does not exist: give a checkpoint file in {root}")
     try:
-        policy = load_policy(path, expected_obs_layout=OBS_LAYOUT)
+        policy = load_any_policy(path, expected_obs_layout=OBS_LAYOUT, agent_ids=agent_ids)
     except PolicyFileError as exc:
         raise PolicyRefusedError(str(exc)) from None
     return policy, policy_sha256(path)

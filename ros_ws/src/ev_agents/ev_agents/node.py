@@ -87,7 +87,9 @@ class EvHostNode(Node):
         self.host = EvHost(self.scenario, self.stations, self.get_name(), self.ev_id_filter)
         self.policy_dir = Path(p["policy_dir"])
         set_torch_threads(int(p["torch_threads"]))
-        self.policy, self.policy_sha = load_checked_policy(p["policy_path"], self.policy_dir)
+        self.policy, self.policy_sha = load_checked_policy(
+            p["policy_path"], self.policy_dir, self.host.ev_ids
+        )
         self.policy_spec = p["policy_path"]
         self.pending_policy: tuple[object, str, str] | None = None
         self._syncing_parameter = False
@@ -119,7 +121,9 @@ class EvHostNode(Node):
         spec = state.get("policy_path", self.policy_spec)
         if spec != self.policy_spec:
             try:
-                self.policy, self.policy_sha = load_checked_policy(spec, self.policy_dir)
+                self.policy, self.policy_sha = load_checked_policy(
+                    spec, self.policy_dir, self.host.ev_ids
+                )
                 self.policy_spec = spec
                 self.set_parameters([Parameter("policy_path", value=spec)])
             except PolicyRefusedError as exc:
@@ -242,7 +246,7 @@ class EvHostNode(Node):
     # --- policy swap ------------------------------------------------------------------------
     def _swap(self, spec: str) -> tuple[bool, str, str]:
         try:
-            policy, sha = load_checked_policy(spec, self.policy_dir)
+            policy, sha = load_checked_policy(spec, self.policy_dir, self.host.ev_ids)
         except PolicyRefusedError as exc:
             return False, f"refused, the old policy keeps running: {exc}", self.policy_sha
         self._prime(policy)

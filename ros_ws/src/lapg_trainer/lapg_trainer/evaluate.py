@@ -10,7 +10,8 @@ with the EVs' FR as scheduled and as delivered), ``summary.json`` (cumulative pe
 Methods (``--policy``, comma-separated):
 
 * a ``save_policy`` file (DPPO, LA-DPPO: one shared network);
-* a ``ppo_policies.pt`` of independent PPO (one network per EV, matched by EV id);
+* a ``ppo_policies.pt`` of independent PPO (``save_policy_set``: one network per EV, matched
+  by EV id);
 * ``rule:uncoordinated`` and ``rule:price_following`` (``ev_agents.rules``); the latter gets the
   day's substation prices as its reference, as in a live EV host.
 
@@ -37,8 +38,8 @@ import torch
 from tqdm import tqdm
 
 from dso_node.profiles import days_of_split
-from ev_agents.checkpoint import PolicyFileError, load_policy
-from ev_agents.network import ActorCritic, PolicyStep, raw_to_env_actions
+from ev_agents.checkpoint import PolicyFileError, load_any_policy
+from ev_agents.network import PolicyStep
 from ev_agents.rules import RULE_POLICIES, make_rule_policy
 from tso_node.frequency import simulate_schedule_period
 from tso_node.result import DayAheadResult
@@ -47,11 +48,9 @@ from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv, VectorEnvCore
 
-from .grads import evaluate_stacked, normalise
 from .rollout import ActFn, rollout
 
 RULE_PREFIX = "rule:"
-PPO_FORMAT = "tsodso-ppo-policies"
 PARTS = ("fr_revenue_gbp", "p_cost_gbp", "q_revenue_gbp", "penalty_gbp")
 COLUMNS = (
     "method",
@@ -109,35 +108,6 @@ class Method:
     begin_day: Callable[[VectorEnvCore], None] = lambda core: None
 
 
-class StackedPolicies:
-    """Independent PPO's per-EV policies (``ppo_policies.pt``), acting all at once."""
-
-    def __init__(self, blob: dict[str, Any], agent_ids: Sequence[str], obs_layout: Sequence[str]):
-        ids = list(blob["agent_ids"])
-        missing = [a for a in agent_ids if a not in ids]
-        if missing:
-            raise EvaluationError(
-                f"the PPO policies hold no network for EVs {missing[:3]}…: they were trained "
-                "on another fleet; evaluate them with the scenario they were trained on"
-            )
-        index = torch.as_tensor([ids.index(a) for a in agent_ids])
-        hidden = blob["metadata"]["hyper_parameters"]["hidden_sizes"]
-        self.model = ActorCritic(obs_layout, hidden)
-        self.params = {k: v[index].clone() for k, v in blob["params"].items()}
-        norm = blob["norm"]
-        self.mean, self.var, self.count = (norm[k][index] for k in ("mean", "var", "count"))
-        self.metadata = blob["metadata"]
-
-    @torch.no_grad()
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        o = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))[:, None, :]
-        z = normalise(
-            o, self.mean, self.var, self.count, self.model.obs_norm.clip, self.model.obs_norm.eps
-        )
-        mean, _, _ = evaluate_stacked(self.model, self.params, z)
-        return raw_to_env_actions(mean[:, 0].double().numpy())
-
-
 def _rule(name: str) -> Method:
     policy = make_rule_policy(name)
 
@@ -168,14 +138,7 @@ def load_method(spec: str, core: VectorEnvCore) -> Method:
             "nor an existing policy file: give a policy.pt or ppo_policies.pt path"
         )
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise EvaluationError(f"{path} is not a policy file ({type(exc).__name__})") from None
-    if isinstance(blob, dict) and blob.get("format") == PPO_FORMAT:
-        stacked = StackedPolicies(blob, core.agent_ids, core.obs_layout)
-        return Method(str(path), stacked.act)
-    try:
-        policy = load_policy(path, expected_obs_layout=core.obs_layout)
+        policy = load_any_policy(path, core.obs_layout, core.agent_ids)
     except PolicyFileError as exc:
         raise EvaluationError(str(exc)) from None
     return Method(str(path), lambda obs: policy.act(obs, deterministic=True))

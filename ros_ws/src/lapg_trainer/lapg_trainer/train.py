@@ -14,7 +14,8 @@ resolved scenario, its ``train`` section as trained), ``train.json`` (command, d
 ``metrics.csv`` (one row per iteration), ``tb/`` (TensorBoard event files), ``checkpoint.pt``
 every K iterations and at the end or on Ctrl-C (policy, optimiser state, LAPG memories, RNG
 states; large and never committed: runs/ is git-ignored), ``summary.json`` and the final
-``policy.pt`` (``ev_agents.checkpoint.save_policy``; PPO: ``ppo_policies.pt``, one per EV).
+``policy.pt`` (``ev_agents.checkpoint.save_policy``; PPO: ``ppo_policies.pt``, one network per
+EV, ``save_policy_set``; both load into live EV hosts).
 
 ``--resume RUN_DIR`` continues from its checkpoint with the run's own config and day list;
 the result is bit-identical to an uninterrupted run (the rows metrics.csv had beyond the
@@ -52,7 +53,7 @@ import torch
 from tqdm import tqdm
 
 from dso_node.profiles import days_of_split
-from ev_agents.checkpoint import save_policy
+from ev_agents.checkpoint import save_policy, save_policy_set
 from tso_node.schedules import DayAheadProvider, DayInfeasibleError
 from tsodso_core.runfolder import CsvAppender, atomic_write_bytes, new_run_dir, write_json
 from tsodso_core.scenario import ScenarioError, dump_scenario, load_scenario, parse_override
@@ -357,18 +358,17 @@ def _threads(n: int | None) -> Iterator[None]:
 
 
 def _save_ppo(path: Path, learner: IndependentLearner, meta: dict[str, Any]) -> None:
+    """Every EV's own actor-critic in one ``save_policy_set`` file (loads into live hosts)."""
     state = learner.state_dict()
-    blob = {
-        "format": "tsodso-ppo-policies",
-        "version": 1,
-        "agent_ids": list(learner.agent_ids),
-        "params": state["params"],
-        "norm": state["norm"],
-        "metadata": meta,
+    norm = state["norm"]
+    stacked = {
+        **state["params"],
+        "obs_norm.mean": norm["mean"],
+        "obs_norm.var": norm["var"],
+        "obs_norm.count": norm["count"],
     }
-    buf = io.BytesIO()
-    torch.save(blob, buf)
-    atomic_write_bytes(path, buf.getvalue())
+    model = learner.model
+    save_policy_set(path, learner.agent_ids, stacked, model.obs_layout, model.hidden_sizes, meta)
 
 
 def _tb_scalars(row: dict[str, Any]) -> dict[str, float]:

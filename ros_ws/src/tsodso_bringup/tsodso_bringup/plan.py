@@ -36,7 +36,8 @@ def check_plan(scenario: dict[str, Any], mode: str = "run") -> None:
     if ev["n_ev"] == 0:
         return
     try:
-        load_checked_policy(str(ev["policy"]), Path(ev["policy_dir"]))
+        ids = fleet_from_scenario(scenario).agent_ids
+        load_checked_policy(str(ev["policy"]), Path(ev["policy_dir"]), ids)
     except PolicyRefusedError as exc:
         raise PlanError(
             f"key 'ev.policy': the EV hosts' starting policy {ev['policy']!r} cannot be loaded: "
