@@ -60,7 +60,7 @@ class Launch:
         try:
             out, _ = self.proc.communicate(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            self.kill()
+            self.stop()
             out, _ = self.proc.communicate()
             self.output += out
             pytest.fail(f"launch.py did not finish in {timeout_s} s; output:\n{self.output}")
@@ -73,6 +73,19 @@ class Launch:
     def kill(self) -> None:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(self.proc.pid, signal.SIGKILL)
+
+    def stop(self, grace_s: float = 30.0) -> None:
+        """SIGINT first: the launcher then stops every node, each in its own process group (a
+        SIGKILL of the launcher alone would leave them running, talking in the next test's
+        graph); SIGKILL only if it has not ended after ``grace_s``."""
+        if self.proc.poll() is not None:
+            return
+        self.interrupt()
+        try:
+            self.proc.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            self.proc.wait()
 
     def run_dir_guess(self) -> Path:
         """The run folder while the run is going (the only folder under out_dir)."""
@@ -100,12 +113,4 @@ def launch(tmp_path: Path) -> Iterator[Callable[..., Launch]]:
 
     yield start
     for run in started:
-        if run.proc.poll() is None:
-            # SIGINT first: the launcher then stops every node (a SIGKILL of the launcher alone
-            # would leave them running and talking in the next test's graph).
-            run.interrupt()
-            try:
-                run.proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                run.kill()
-                run.proc.wait()
+        run.stop()

@@ -97,6 +97,8 @@ def test_lockstep_with_a_host_that_dies_and_tso_prices(launch, peers) -> None:
         120,
         lambda: rclpy.spin_once(node, timeout_sec=0.05),
     ), run.output
+    # The run may end just before this peer has taken the last state off the wire.
+    wait_until(lambda: len(states) >= 5, 5, lambda: rclpy.spin_once(node, timeout_sec=0.05))
     assert run.wait(60) == 0, run.output
     assert [s.tick for s in states] == [0, 1, 2, 3, 4]
     for s in states:
