@@ -210,6 +210,6 @@ def test_report_keeps_each_runs_small_files(tmp_path: Path) -> None:
     _fake_run(runs, "dppo", 3, [1.0, 2.0], [120, 120])
     out = tmp_path / "report"
     assert report.main(["--runs", str(runs), "--out", str(out)]) == 0
-    kept = out / "runs" / "dppo-seed3"
+    kept = out / "training" / "dppo-seed3"
     assert (kept / "metrics.csv").read_text() == (runs / "dppo-3" / "metrics.csv").read_text()
     assert sorted(p.name for p in kept.iterdir()) == ["metrics.csv", "train.json"]

@@ -13,7 +13,7 @@ Reads every finished run folder under ``--runs`` (``train.json``, ``metrics.csv`
 * ``reward_curves.png``: the day's reward summed over EVs (running mean over 100 iterations),
   the mean over seeds with a min–max band over seeds;
 * ``communication_rounds.png``: the uploads (agent → trainer rounds) of each algorithm;
-* ``runs/<algo>-seed<k>/``: each run's ``metrics.csv`` and ``train.json`` (small; the
+* ``training/<algo>-seed<k>/``: each run's ``metrics.csv`` and ``train.json`` (small; the
   checkpoints and policies stay in the run folders), so the report can be rebuilt from it.
 
 Only runs that reached the same number of iterations are compared; a run still going is left
@@ -188,7 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     summary = {algo: algo_summary(rs) for algo, rs in groups.items()}
     for r in runs:
-        keep = out / "runs" / f"{r['algo']}-seed{r['seed']}"
+        keep = out / "training" / f"{r['algo']}-seed{r['seed']}"
         keep.mkdir(parents=True, exist_ok=True)
         for name in ("metrics.csv", "train.json"):
             shutil.copyfile(r["dir"] / name, keep / name)
