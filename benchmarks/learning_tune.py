@@ -22,11 +22,8 @@ import _paths  # noqa: F401  (puts the workspace on sys.path)
 import numpy as np
 import torch
 
-from ev_agents.network import PolicyStep
-from ev_agents.rules import PriceFollowingPolicy, UncoordinatedPolicy
 from lapg_trainer.config import TrainConfig
-from lapg_trainer.evaluate import day_rewards_per_ev
-from lapg_trainer.rollout import rollout
+from lapg_trainer.evaluate import day_rewards_per_ev, evaluate_day, load_method
 from lapg_trainer.train import Trainer, make_env, parse_days, resolve_days
 from tsodso_core.scenario import load_scenario, parse_override
 
@@ -34,23 +31,10 @@ ROOT = Path(__file__).resolve().parents[1]
 VAL_DAYS = "2016-11-02 2016-11-06 2016-11-10 2016-11-14 2016-11-18 2016-11-22 2016-11-26 2016-11-30"
 
 
-def rule_rewards(core, policy, days) -> np.ndarray:
-    """A rule's reward per EV per day (GBP) on ``days``; price-following gets the day's prices."""
-    out = []
-    for day in days:
-        if hasattr(policy, "reset"):
-            policy.reset()
-
-        def act(obs: np.ndarray) -> PolicyStep:
-            if hasattr(policy, "set_day_prices") and core.tick == 0:
-                policy.set_day_prices(core._price)
-            a = policy.act(obs)
-            z = np.zeros(len(obs))
-            return PolicyStep(a, a, z, z)
-
-        ep = rollout(core, act, day)
-        out.append(float(ep.rewards_gbp.sum()) / ep.n_agents)
-    return np.array(out)
+def rule_rewards(core, name: str, days) -> np.ndarray:
+    """A rule's reward per EV per day (GBP) on ``days``, as ``scripts/evaluate`` runs it."""
+    method = load_method(f"rule:{name}", core)
+    return np.array([evaluate_day(core, method, day)[0]["per_ev_gbp"] for day in days])
 
 
 def main() -> int:
@@ -111,8 +95,8 @@ def main() -> int:
         if k < args.iterations:
             rows.append(trainer.step())
     rules = {
-        "uncoordinated": float(rule_rewards(env.core, UncoordinatedPolicy(), val).mean()),
-        "price_following": float(rule_rewards(env.core, PriceFollowingPolicy(), val).mean()),
+        name: float(rule_rewards(env.core, name, val).mean())
+        for name in ("uncoordinated", "price_following")
     }
     emit({"rules_val_reward_per_ev_gbp": rules})
     if args.out:

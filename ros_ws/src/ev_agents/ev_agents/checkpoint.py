@@ -90,13 +90,20 @@ def save_policy(
     )
     state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
     meta["state_dict_sha256"] = state_dict_sha256(state)
-    _check_plain(meta, "metadata")
-    blob = {
-        "format": CHECKPOINT_FORMAT,
-        "version": CHECKPOINT_VERSION,
-        "state_dict": state,
-        "metadata": meta,
-    }
+    return _write_blob(
+        path,
+        {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "state_dict": state,
+            "metadata": meta,
+        },
+    )
+
+
+def _write_blob(path: str | os.PathLike[str], blob: dict[str, Any]) -> Path:
+    """torch.save ``blob`` atomically, once its metadata is known to load with weights_only."""
+    _check_plain(blob["metadata"], "metadata")
     buf = io.BytesIO()
     torch.save(blob, buf)
     return atomic_write_bytes(path, buf.getvalue())
@@ -310,17 +317,16 @@ def save_policy_set(
         or dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         state_dict_sha256=state_dict_sha256(stacked),
     )
-    _check_plain(meta, "metadata")
-    blob = {
-        "format": POLICY_SET_FORMAT,
-        "version": POLICY_SET_VERSION,
-        "agent_ids": ids,
-        "state_dict": stacked,
-        "metadata": meta,
-    }
-    buf = io.BytesIO()
-    torch.save(blob, buf)
-    return atomic_write_bytes(path, buf.getvalue())
+    return _write_blob(
+        path,
+        {
+            "format": POLICY_SET_FORMAT,
+            "version": POLICY_SET_VERSION,
+            "agent_ids": ids,
+            "state_dict": stacked,
+            "metadata": meta,
+        },
+    )
 
 
 def _check_set_state(

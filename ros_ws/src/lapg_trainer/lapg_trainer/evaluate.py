@@ -39,7 +39,6 @@ from tqdm import tqdm
 
 from dso_node.profiles import days_of_split
 from ev_agents.checkpoint import PolicyFileError, load_any_policy
-from ev_agents.network import PolicyStep
 from ev_agents.rules import RULE_POLICIES, make_rule_policy
 from tso_node.frequency import simulate_schedule_period
 from tso_node.result import DayAheadResult
@@ -142,17 +141,6 @@ def load_method(spec: str, core: VectorEnvCore) -> Method:
     except PolicyFileError as exc:
         raise EvaluationError(str(exc)) from None
     return Method(str(path), lambda obs: policy.act(obs, deterministic=True))
-
-
-def as_act_fn(method: Method) -> ActFn:
-    """A method as the rollout's policy callable (no log-probs, no values)."""
-
-    def act(obs: np.ndarray) -> PolicyStep:
-        a = method.act(obs)
-        z = np.zeros(len(obs))
-        return PolicyStep(a, a, z, z)
-
-    return act
 
 
 # ------------------------------------------------------------------------------- days
