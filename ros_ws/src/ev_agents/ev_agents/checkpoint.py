@@ -25,7 +25,13 @@ from torch.func import functional_call, vmap
 from tsodso_core.runfolder import atomic_write_bytes
 
 from .dispatch import ACTION_DIM
-from .network import ACTION_LAYOUT, ActorCritic, raw_to_env_actions
+from .network import (
+    ACTION_LAYOUT,
+    ActorCritic,
+    identity_norm_buffers,
+    normalise,
+    raw_to_env_actions,
+)
 from .observation import check_obs
 
 CHECKPOINT_FORMAT = "tsodso-ev-policy"
@@ -185,19 +191,7 @@ def _policy_from_blob(
         policy = ActorCritic(layout, tuple(meta["hidden_sizes"]))
     except (TypeError, ValueError) as exc:
         raise PolicyFileError(f"{p}: metadata describes no valid network ({exc})") from exc
-    want = policy.state_dict()
-    missing = sorted(set(want) - set(state))
-    extra = sorted(set(state) - set(want))
-    if missing or extra:
-        raise PolicyFileError(
-            f"{p}: state_dict keys differ (missing {missing}, unexpected {extra})"
-        )
-    for k, v in want.items():
-        if not isinstance(state[k], torch.Tensor) or tuple(state[k].shape) != tuple(v.shape):
-            got = tuple(state[k].shape) if isinstance(state[k], torch.Tensor) else type(state[k])
-            raise PolicyFileError(f"{p}: tensor {k!r} has shape {got}, expected {tuple(v.shape)}")
-        if not torch.isfinite(state[k]).all():
-            raise PolicyFileError(f"{p}: tensor {k!r} contains NaN or inf")
+    _check_tensors(p, state, policy.state_dict())
     if "state_dict_sha256" in meta and meta["state_dict_sha256"] != state_dict_sha256(state):
         raise PolicyFileError(
             f"{p}: the weights do not match the state_dict_sha256 in its "
@@ -253,16 +247,14 @@ class PolicySet:
         self.params = {k: state[k] for k, _ in self.model.named_parameters()}
         self.norm = {k: state[f"obs_norm.{k}"].to(torch.float64) for k in ("mean", "var", "count")}
         # Inside the functional call the network's own norm is the identity (count 0).
-        self.buffers = {k: torch.zeros_like(b) for k, b in self.model.named_buffers()}
-        self.buffers["obs_norm.var"] = torch.ones_like(self.buffers["obs_norm.var"])
+        self.buffers = identity_norm_buffers(self.model)
         self.metadata = dict(metadata)
 
     def _normalised(self, o: torch.Tensor) -> torch.Tensor:
-        """Each agent's observation through its own running moments (raw where it has none)."""
-        clip, eps = self.model.obs_norm.clip, self.model.obs_norm.eps
-        z = (o.double() - self.norm["mean"]) / torch.sqrt(self.norm["var"] + eps)
-        z = z.clamp(-clip, clip).to(o.dtype)
-        return torch.where((self.norm["count"] == 0)[:, None], o, z)
+        """Each agent's observation (n, d) through its own running moments (raw where none)."""
+        m = self.norm
+        norm = self.model.obs_norm
+        return normalise(o[:, None, :], m["mean"], m["var"], m["count"], norm.clip, norm.eps)[:, 0]
 
     @torch.inference_mode()
     def act(
@@ -336,14 +328,22 @@ def _check_set_state(
         want = ActorCritic(layout, hidden).state_dict()
     except (TypeError, ValueError) as exc:
         raise PolicyFileError(f"{p}: metadata describes no valid network ({exc})") from exc
-    if set(want) != set(state):
+    _check_tensors(p, state, want, lead=(n,))
+
+
+def _check_tensors(
+    p: Path, state: Mapping[str, Any], want: Mapping[str, torch.Tensor], lead: tuple[int, ...] = ()
+) -> None:
+    """``state`` has exactly ``want``'s keys, each a finite tensor of its shape (after ``lead``,
+    the agent axis of a policy set)."""
+    missing = sorted(set(want) - set(state))
+    extra = sorted(set(state) - set(want))
+    if missing or extra:
         raise PolicyFileError(
-            f"{p}: state_dict keys differ (missing {sorted(set(want) - set(state))}, "
-            f"unexpected {sorted(set(state) - set(want))})"
+            f"{p}: state_dict keys differ (missing {missing}, unexpected {extra})"
         )
     for k, v in want.items():
-        t = state[k]
-        shape = (n, *v.shape)
+        t, shape = state[k], (*lead, *v.shape)
         if not isinstance(t, torch.Tensor) or tuple(t.shape) != shape:
             got = tuple(t.shape) if isinstance(t, torch.Tensor) else type(t)
             raise PolicyFileError(f"{p}: tensor {k!r} has shape {got}, expected {shape}")

@@ -90,6 +90,36 @@ class RunningNorm(nn.Module):
         return z.clamp(-self.clip, self.clip).to(x.dtype)
 
 
+def identity_norm_buffers(policy: ActorCritic) -> dict[str, torch.Tensor]:
+    """Buffers that turn the policy's RunningNorm into the identity (count 0).
+
+    For functional calls on observations already normalised outside the network
+    (``policy.obs_norm`` for a shared policy, :func:`normalise` per agent for stacked ones).
+    """
+    return {
+        name: torch.zeros_like(b) if name.endswith("count") else b.clone()
+        for name, b in policy.named_buffers()
+    }
+
+
+def normalise(
+    obs: torch.Tensor,
+    mean: torch.Tensor,
+    var: torch.Tensor,
+    count: torch.Tensor,
+    clip: float,
+    eps: float,
+) -> torch.Tensor:
+    """``RunningNorm.forward`` with per-agent moments: obs (n, T, d), mean/var (n, d), count (n,).
+
+    Agents whose count is 0 see raw observations (as RunningNorm without statistics).
+    """
+    z = (obs.double() - mean[:, None, :]) / torch.sqrt(var[:, None, :] + eps)
+    z = z.clamp(-clip, clip).to(obs.dtype)
+    fresh = (count == 0)[:, None, None]
+    return torch.where(fresh, obs, z)
+
+
 def _mlp(sizes: Sequence[int]) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):

@@ -27,7 +27,11 @@ import torch
 from torch.func import functional_call, grad, vmap
 
 from ev_agents.checkpoint import parameter_layout
-from ev_agents.network import ActorCritic
+from ev_agents.network import (  # noqa: F401  (normalise: algos imports it from here)
+    ActorCritic,
+    identity_norm_buffers,
+    normalise,
+)
 
 from . import ppo
 
@@ -125,37 +129,6 @@ class Batch:
             self.returns,
             self.mask,
         )
-
-
-def identity_norm_buffers(policy: ActorCritic) -> dict[str, torch.Tensor]:
-    """Buffers that turn the policy's RunningNorm into the identity (count 0).
-
-    Observations are normalised once before the gradient pass (``policy.obs_norm`` for a shared
-    policy, :func:`normalise` per agent for stacked ones); inside the functional call the norm
-    must then be a no-op.
-    """
-    return {
-        name: torch.zeros_like(b) if name.endswith("count") else b.clone()
-        for name, b in policy.named_buffers()
-    }
-
-
-def normalise(
-    obs: torch.Tensor,
-    mean: torch.Tensor,
-    var: torch.Tensor,
-    count: torch.Tensor,
-    clip: float,
-    eps: float,
-) -> torch.Tensor:
-    """``RunningNorm.forward`` with per-agent moments: obs (n, T, d), mean/var (n, d), count (n,).
-
-    Agents whose count is 0 see raw observations (as RunningNorm without statistics).
-    """
-    z = (obs.double() - mean[:, None, :]) / torch.sqrt(var[:, None, :] + eps)
-    z = z.clamp(-clip, clip).to(obs.dtype)
-    fresh = (count == 0)[:, None, None]
-    return torch.where(fresh, obs, z)
 
 
 def _agent_loss(
