@@ -59,7 +59,14 @@ def _evaluate(out: Path, provider: DayAheadProvider, policies: str, days: str = 
 def test_every_method_kind_on_one_day(tmp_path: Path, provider: DayAheadProvider) -> None:
     shared = _train(tmp_path / "la", provider, "la-dppo") / "policy.pt"
     ppo = _train(tmp_path / "ppo", provider, "ppo") / "ppo_policies.pt"
-    methods = [str(shared), str(ppo), "rule:uncoordinated", "rule:price_following"]
+    methods = [
+        str(shared),
+        str(ppo),
+        "rule:uncoordinated",
+        "rule:price_following",
+        "oracle",
+        "admm",
+    ]
     out = tmp_path / "eval"
     assert _evaluate(out, provider, ",".join(methods)) == 0
     with (out / "evaluation.csv").open() as fh:
@@ -73,6 +80,13 @@ def test_every_method_kind_on_one_day(tmp_path: Path, provider: DayAheadProvider
         assert float(r["total_without_penalty_gbp"]) == pytest.approx(total + penalty)
         assert float(r["per_ev_gbp"]) == pytest.approx(total / 8)
     by = {r["method"]: r for r in rows}
+    # The model-based methods report their planning: ADMM its iterations and messages (two per
+    # station group and iteration), the others none.
+    admm = by["admm"]
+    assert admm["plan_converged"] == "True" and int(admm["plan_iterations"]) >= 2
+    assert int(admm["plan_messages"]) % (2 * int(admm["plan_iterations"])) == 0
+    assert float(by["oracle"]["plan_s"]) > 0 and int(by["oracle"]["plan_iterations"]) == 0
+    assert float(by["rule:uncoordinated"]["plan_s"]) == 0.0
     # Uncoordinated charging offers no FR and pays the whole penalty on the scheduled reserve.
     assert float(by["rule:uncoordinated"]["fr_revenue_gbp"]) == 0.0
     assert float(by["rule:uncoordinated"]["penalty_gbp"]) > 0.0
@@ -131,7 +145,7 @@ def test_ppo_policy_set_acts_as_the_trained_learner(tmp_path: Path, provider) ->
 @pytest.mark.parametrize(
     ("policies", "days", "why"),
     [
-        ("missing.pt", DAY, "neither a rule"),
+        ("missing.pt", DAY, "neither a baseline"),
         ("rule:fancy", DAY, "unknown rule"),
         ("rule:uncoordinated", "2016-11-30", "not a test day"),
         ("rule:uncoordinated", "2016-12-40", "not YYYY-MM-DD"),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from conftest import synthetic_episode
 
@@ -98,3 +99,21 @@ def test_stacked_ppo_equals_separate_networks() -> None:
                 assert (p - q).abs().max() <= 1e-6, (it, i, name)
             torch.testing.assert_close(got.obs_norm.mean, r.obs_norm.mean)
             torch.testing.assert_close(got.obs_norm.var, r.obs_norm.var)
+
+
+def test_clipping_bounds_each_agents_actor_gradient_only() -> None:
+    """Agent 0's actor gradient (3, 4) (norm 5) is scaled to norm 1; agent 1's (0.3, 0.4) is
+    within the bound; critic gradients are never scaled. Norms are reported before clipping."""
+    from lapg_trainer.grads import clip_agent_norms
+
+    grads = {
+        "actor_body.0.weight": torch.tensor([[3.0, 4.0], [0.3, 0.4]]),
+        "critic.0.weight": torch.tensor([[10.0], [0.1]]),
+    }
+    out, actor_norm, critic_norm = clip_agent_norms(grads, 1.0)
+    np.testing.assert_allclose(out["actor_body.0.weight"], [[0.6, 0.8], [0.3, 0.4]], rtol=1e-6)
+    np.testing.assert_allclose(out["critic.0.weight"], [[10.0], [0.1]], rtol=1e-7)
+    assert actor_norm.tolist() == pytest.approx([5.0, 0.5])
+    assert critic_norm.tolist() == pytest.approx([10.0, 0.1])
+    same, _, _ = clip_agent_norms(grads, 0.0)
+    assert same["actor_body.0.weight"] is grads["actor_body.0.weight"]

@@ -132,3 +132,33 @@ def test_upload_bytes() -> None:
         upload_request_bytes("ev0001", 10, "home") == (4 + 4 + 1) + (4 + 6 + 1) + 4 + 44 + 8 + 4 + 1
     )
     assert math.isclose(upload_request_bytes("x", 0), 32)
+
+
+def test_the_step_bound_scales_adams_step_back_along_its_direction() -> None:
+    """Adam's first step moves each actor parameter by α (here (α, α), norm α√2); with the
+    bound at 1 (||Δθ|| ≤ 1·α) the same direction is kept at norm α. The critic is not bound."""
+    lr = 0.1
+    free_agents, free = _pair(LapgConfig(xi=0.0, sigma2=0.0), n=1, lr=lr)
+    agents, bound = _pair(LapgConfig(xi=0.0, sigma2=0.0, max_step_norm=1.0), n=1, lr=lr)
+    _iterate(free_agents, free, [[3.0, 4.0]], [[2.0]])
+    _iterate(agents, bound, [[3.0, 4.0]], [[2.0]])
+    step_free = -free.params["actor_body.0.weight"].detach()
+    step = -bound.params["actor_body.0.weight"].detach()
+    assert step_free.tolist() == pytest.approx([lr, lr])
+    assert step.tolist() == pytest.approx([lr / math.sqrt(2), lr / math.sqrt(2)])
+    assert bound.params["critic.0.weight"].item() == pytest.approx(-lr)
+    with pytest.raises(ValueError, match="max_step_norm"):
+        LapgConfig(max_step_norm=-1.0)
+
+
+def test_ppo_bounds_each_agents_step_on_its_own() -> None:
+    """Independent PPO: agent 0 stepped (0.3, 0.4) (norm 0.5 = 5α at α = 0.1) is scaled back to
+    norm 2α = 0.2; agent 1's step of norm 0.1 is within the bound and stays."""
+    from lapg_trainer.algos import bound_agent_steps
+
+    before = {"actor_body.0.weight": torch.zeros(2, 2)}
+    params = {"actor_body.0.weight": torch.tensor([[0.3, 0.4], [0.06, 0.08]])}
+    bound_agent_steps(params, before, lr=0.1, max_step_norm=2.0)
+    got = params["actor_body.0.weight"]
+    assert got[0].tolist() == pytest.approx([0.12, 0.16])
+    assert got[1].tolist() == pytest.approx([0.06, 0.08])

@@ -14,6 +14,7 @@
   <exec_depend>tso_node</exec_depend>
   <exec_depend>ev_agents</exec_depend>
   <exec_depend>tsodso_env</exec_depend>
+  <exec_depend>tsodso_baselines</exec_depend>
   <export>
     <build_type>ament_python</build_type>
     <tsodso_scenario module="lapg_trainer.scenario_section"/>

@@ -45,6 +45,24 @@ training days (never December):
   seed 0, 400 iterations): held-out reward per EV per day 2.43 GBP with standardisation, 2.40
   without (untrained −1.04, price-following rule 1.20); we keep the standardisation because it
   also makes the actor's step independent of the reward's scale.
+* no gradient clipping and no step bound (``train.max_grad_norm`` and ``train.max_step_norm``
+  are 0). Both exist because LA-DPPO seed 1 of the 800-iteration set collapsed at iterations
+  ~210–240 (training reward 250 → −90 GBP, approximate KL up to 250; ``reports/learning``), and
+  neither prevents it. What the diagnostics show, on training days only (seed 1 rerun to 260–300
+  iterations, 120 EVs; ``metrics.csv``):
+
+  - before the collapse most uploads are forced by S (Condition 1 passes 2–10 of ~40), so
+    the lazy aggregate ∇^k is mostly stale memories and changes little between iterations.
+    Adam then steps ~α per parameter along it whatever its size: ||Δθ||/α grew from ~35 to
+    ~410 (≈ √P of the actor's 125,706 parameters) while the per-agent actor gradient norms
+    stayed at ~0.25 (DPPO, fresh gradients: ||Δθ||/α median ~50, 99th percentile ~230-280);
+  - then the per-agent norms rise from 1–5 to 50–900 and the KL explodes;
+  - clipping each agent's actor gradient to norm 5 (just above the healthy largest) still
+    collapsed (KL up to 5,790 by iteration 246). So did bounding the actor's step to
+    ||Δθ|| ≤ 100·α (binding on almost every LA-DPPO iteration; KL 10.9 by iteration 271). A
+    first clip of actor and critic at 5 passed iteration 245, one seed, and proves nothing.
+
+  The defaults stay those of the committed results until a remedy is shown on several seeds.
 * D = 10, ξ = 0.1 (ξ·D = 1: the first term of eq. condition is about the squared norm of the
   recent aggregate per agent), σ² estimated per iteration (``lapg``), S = 2 (no memory older
   than two iterations enters the aggregate). Measured on 4 training days with 12 EVs: 6σ² is
@@ -106,6 +124,9 @@ class UpdateStats:
     innovation_sq_norm: float = 0.0  # mean over agents of ||actor innovation||²
     aggregate_sq_norm: float = 0.0  # ||∇^k_actor||² of the last step
     step_sq_norm_over_lr2: float = 0.0  # ||Δθ_actor||²/α² of the last step
+    actor_grad_norm_p50: float = 0.0  # median over agents of ||actor gradient||, before clip
+    actor_grad_norm_max: float = 0.0
+    clipped_share: float = 0.0  # share of agents whose actor gradient was clipped
     exchanges: int = 0
 
     def as_row(self) -> dict[str, float | int]:
@@ -158,7 +179,9 @@ def episode_gradients(
     """Each agent's actor and critic gradient (n, P) of its own trajectory: the agent side of
     one exchange, the same computation offline and in an EV host of the live graph."""
     batch = make_batch(episode, normalised_obs(policy, episode.obs), cfg)
-    g = per_agent_gradients(policy, params, batch, cfg.clip_epsilon, cfg.entropy_coef)
+    g = per_agent_gradients(
+        policy, params, batch, cfg.clip_epsilon, cfg.entropy_coef, max_grad_norm=cfg.max_grad_norm
+    )
     ga, gc = flat_agent_gradients(layout, g)
     return ga, gc, g
 
@@ -176,6 +199,13 @@ def exchange_ticks(n_ticks: int, cfg: TrainConfig, rng: np.random.Generator) -> 
 
 def _loss_means(g: AgentGradients) -> tuple[float, float, float]:
     return float(g.actor_loss.mean()), float(g.critic_loss.mean()), float(g.entropy.mean())
+
+
+def _norm_stats(stats: UpdateStats, g: AgentGradients, max_norm: float) -> None:
+    """Median and largest per-agent actor gradient norm, and the share of agents clipped."""
+    stats.actor_grad_norm_p50 = float(g.actor_norm.median())
+    stats.actor_grad_norm_max = float(g.actor_norm.max())
+    stats.clipped_share = float((g.actor_norm > max_norm).double().mean()) if max_norm > 0 else 0.0
 
 
 class SharedLearner:
@@ -240,7 +270,14 @@ class SharedLearner:
     def _exchange(self, batch: Batch, stats: UpdateStats, first: bool) -> None:
         """One gradient exchange: agents' gradients → Condition 1 → uploads → server step."""
         cfg = self.cfg
-        g = per_agent_gradients(self.policy, self.params, batch, cfg.clip_epsilon, cfg.entropy_coef)
+        g = per_agent_gradients(
+            self.policy,
+            self.params,
+            batch,
+            cfg.clip_epsilon,
+            cfg.entropy_coef,
+            max_grad_norm=cfg.max_grad_norm,
+        )
         ga, gc = flat_agent_gradients(self.layout, g)
         threshold = self.server.threshold()
         sel = self.agents.select(ga, gc, threshold)
@@ -256,6 +293,7 @@ class SharedLearner:
         stats.step_sq_norm_over_lr2 = info.step_sq_norm_over_lr2
         if first:
             stats.actor_loss, stats.critic_loss, stats.entropy = _loss_means(g)
+            _norm_stats(stats, g, cfg.max_grad_norm)
             stats.threshold = threshold
             stats.sigma2_term = float(6.0 * sel.sigma2.mean())
             stats.innovation_sq_norm = float(sel.innovation_sq_norm.mean())
@@ -401,15 +439,19 @@ class IndependentLearner:
                 self.cfg.clip_epsilon,
                 self.cfg.entropy_coef,
                 stacked=True,
+                max_grad_norm=self.cfg.max_grad_norm,
             )
             for name, p in self.params.items():
                 p.grad = g.grads[name]
+            before = {k: v.detach().clone() for k, v in self.params.items() if is_actor(k)}
             self.actor_opt.step()
             self.critic_opt.step()
             for p in self.params.values():
                 p.grad = None
+            bound_agent_steps(self.params, before, self.cfg.actor_lr, self.cfg.max_step_norm)
             if k == 0:
                 stats.actor_loss, stats.critic_loss, stats.entropy = _loss_means(g)
+                _norm_stats(stats, g, self.cfg.max_grad_norm)
             stats.uploads += self.n
             stats.upload_bytes += self.upload_bytes
             stats.exchanges += 1
@@ -474,6 +516,25 @@ class IndependentLearner:
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.generator.set_state(state["generator"])
         self.mb_rng.bit_generator.state = state["mb_rng"]
+
+
+@torch.no_grad()
+def bound_agent_steps(
+    params: Mapping[str, torch.Tensor],
+    before: Mapping[str, torch.Tensor],
+    lr: float,
+    max_step_norm: float,
+) -> None:
+    """PPO's trust region: scale each agent's actor step back to ||Δθ_i|| ≤ max_step_norm·α
+    (``lapg.LapgServer._bound_step`` for the shared policy; 0 turns it off)."""
+    if max_step_norm <= 0:
+        return
+    delta = {k: params[k] - b for k, b in before.items()}
+    sq = sum(d.double().pow(2).flatten(1).sum(1) for d in delta.values())
+    scale = (max_step_norm * lr / (torch.as_tensor(sq).sqrt() + 1e-30)).clamp(max=1.0)
+    for k, b in before.items():
+        f = scale.to(b.dtype).reshape(-1, *([1] * (b.dim() - 1)))
+        params[k].copy_(b + delta[k] * f)
 
 
 def make_learner(

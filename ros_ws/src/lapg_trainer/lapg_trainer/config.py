@@ -33,6 +33,8 @@ class TrainConfig:
     epochs: int = 1
     minibatches: int = 1
     entropy_coef: float = 0.0
+    max_grad_norm: float = 0.0
+    max_step_norm: float = 0.0
     advantage_norm: str = "agent"
     reward_scale: float = 1.0
     lapg_d: int = 10
@@ -67,6 +69,7 @@ class TrainConfig:
             max_staleness=self.max_staleness,
             threshold_basis=self.threshold_basis,  # type: ignore[arg-type]
             always_upload=self.algo == "dppo",
+            max_step_norm=self.max_step_norm,
         )
 
     def to_dict(self) -> dict[str, Any]:

@@ -13,7 +13,16 @@ Methods (``--policy``, comma-separated):
 * a ``ppo_policies.pt`` of independent PPO (``save_policy_set``: one network per EV, matched
   by EV id);
 * ``rule:uncoordinated`` and ``rule:price_following`` (``ev_agents.rules``); the latter gets the
-  day's substation prices as its reference, as in a live EV host.
+  day's substation prices as its reference, as in a live EV host;
+* ``oracle``: the perfect-foresight optimum of the day, one convex program over all EVs and the
+  feeder (``tsodso_baselines.oracle``), followed tick by tick;
+* ``admm``: ADMM distributed control between the charging-station groups and the DSO, planned
+  the day ahead against reduced demand/PV scenarios of training days
+  (``tsodso_baselines.admm``, ``tsodso_baselines.scenarios``), followed tick by tick.
+
+The two model-based methods plan at the start of the day; ``plan_s`` is that planning's wall
+time (ADMM: all its solves one after another, ``plan_parallel_s`` with the groups' solves in
+parallel), and the ``plan_*`` columns its iterations, last residuals and messages.
 
 Units: every revenue is GBP summed over the EVs and the day's ticks (Δt = 15 min: a tick's
 energy is kW × 0.25 h), the sign of eq. reward dso: FR revenue, minus the energy cost, plus the
@@ -29,7 +38,7 @@ import json
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -43,11 +52,18 @@ from ev_agents.rules import RULE_POLICIES, make_rule_policy
 from tso_node.frequency import simulate_schedule_period
 from tso_node.result import DayAheadResult
 from tso_node.schedules import DayAheadProvider
+from tsodso_baselines.admm import AdmmConfig, solve_admm, station_groups
+from tsodso_baselines.day_problem import Schedule
+from tsodso_baselines.oracle import ev_day_of, follow_actions, grid_day_of, solve_centralised
+from tsodso_baselines.scenarios import reduced_cases
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv, VectorEnvCore
 
 from .rollout import ActFn, rollout
+
+# ADMM plans against this many reduced demand/PV scenarios (tsodso_baselines.scenarios)
+ADMM_SCENARIOS = 5
 
 RULE_PREFIX = "rule:"
 PARTS = ("fr_revenue_gbp", "p_cost_gbp", "q_revenue_gbp", "penalty_gbp")
@@ -69,7 +85,24 @@ COLUMNS = (
     "rocof_max_hz_per_s",
     "decision_ms_p50",
     "decision_ms_p99",
+    "plan_s",
+    "plan_parallel_s",
+    "plan_iterations",
+    "plan_converged",
+    "plan_primal_residual_kw",
+    "plan_dual_residual_gbp_per_kw",
+    "plan_messages",
 )
+NO_PLAN = {
+    "plan_s": 0.0,
+    "plan_parallel_s": 0.0,
+    "plan_iterations": 0,
+    "plan_converged": True,
+    "plan_primal_residual_kw": 0.0,
+    "plan_dual_residual_gbp_per_kw": 0.0,
+    "plan_messages": 0,
+}
+MODEL_BASED = ("oracle", "admm")
 FREQ_COLUMNS = (
     "method",
     "day",
@@ -105,6 +138,7 @@ class Method:
     name: str
     act: Callable[[np.ndarray], np.ndarray]  # obs (n, d) -> env actions (n, 3)
     begin_day: Callable[[VectorEnvCore], None] = lambda core: None
+    plan: dict[str, Any] = field(default_factory=lambda: dict(NO_PLAN))  # the day's planning
 
 
 def _rule(name: str) -> Method:
@@ -119,9 +153,57 @@ def _rule(name: str) -> Method:
     return Method(f"{RULE_PREFIX}{name}", lambda obs: policy.act(obs), begin_day)
 
 
+def _following(name: str, plan_day: Callable[[VectorEnvCore], tuple[Schedule, dict]]) -> Method:
+    """A model-based method: plan the day at reset, then act so the EVs follow the schedule."""
+    state: dict[str, Any] = {}
+
+    def begin_day(core: VectorEnvCore) -> None:
+        state["schedule"], info = plan_day(core)
+        method.plan = {**NO_PLAN, **info}
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        core, s = state["core"], state["schedule"]
+        t = core.tick
+        fr_sched = np.asarray(core.schedule.fr_scheduled_kw[t], dtype=float)
+        return follow_actions(s.p_kw[t], s.q_kvar[t], s.fr_kw[t], fr_sched, core.fleet.limits)
+
+    def begin(core: VectorEnvCore) -> None:
+        state["core"] = core
+        begin_day(core)
+
+    method = Method(name, act, begin)
+    return method
+
+
+def _plan_oracle(core: VectorEnvCore) -> tuple[Schedule, dict]:
+    res = solve_centralised(ev_day_of(core), grid_day_of(core))
+    return res.schedule, {"plan_s": res.solve_s, "plan_parallel_s": res.solve_s}
+
+
+def _plan_admm(core: VectorEnvCore, config: AdmmConfig, n_scenarios: int) -> tuple[Schedule, dict]:
+    assert core.dso is not None and core.day is not None
+    ev = ev_day_of(core)
+    grid = grid_day_of(core, reduced_cases(core.dso, core.day, n_scenarios))
+    res = solve_admm(ev, grid, station_groups(ev, core.fleet.station_index), config)
+    return res.schedule, {
+        "plan_s": res.wall_s,
+        "plan_parallel_s": res.parallel_wall_s,
+        "plan_iterations": res.iterations,
+        "plan_converged": res.converged,
+        "plan_primal_residual_kw": res.primal_residual_kw[-1],
+        "plan_dual_residual_gbp_per_kw": res.dual_residual_gbp_per_kw[-1],
+        "plan_messages": res.messages,
+    }
+
+
 def load_method(spec: str, core: VectorEnvCore) -> Method:
     """The method of one ``--policy`` entry; one clear error when it cannot be used."""
     spec = spec.strip()
+    if spec == "oracle":
+        return _following("oracle", _plan_oracle)
+    if spec == "admm":
+        cfg = AdmmConfig()
+        return _following("admm", lambda core: _plan_admm(core, cfg, ADMM_SCENARIOS))
     if spec.startswith(RULE_PREFIX):
         name = spec[len(RULE_PREFIX) :]
         if name not in RULE_POLICIES:
@@ -133,8 +215,9 @@ def load_method(spec: str, core: VectorEnvCore) -> Method:
     path = Path(spec)
     if not path.is_file():
         raise EvaluationError(
-            f"--policy {spec!r} is neither a rule (rule:uncoordinated, rule:price_following) "
-            "nor an existing policy file: give a policy.pt or ppo_policies.pt path"
+            f"--policy {spec!r} is neither a baseline (oracle, admm), a rule "
+            "(rule:uncoordinated, rule:price_following) nor an existing policy file: give a "
+            "policy.pt or ppo_policies.pt path"
         )
     try:
         policy = load_any_policy(path, core.obs_layout, core.agent_ids)
@@ -217,6 +300,7 @@ def evaluate_day(
         "rocof_max_hz_per_s": max(r["rocof_hz_per_s"] for r in freq),
         "decision_ms_p50": float(np.percentile(decide_ms, 50)),
         "decision_ms_p99": float(np.percentile(decide_ms, 99)),
+        **method.plan,
     }
     return row, freq
 
@@ -258,6 +342,11 @@ def summarise(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "rocof_max_hz_per_s": max(r["rocof_max_hz_per_s"] for r in mine),
             "decision_ms_p50": float(np.median([r["decision_ms_p50"] for r in mine])),
             "decision_ms_p99": float(np.max([r["decision_ms_p99"] for r in mine])),
+            "plan_s_mean": float(np.mean([r["plan_s"] for r in mine])),
+            "plan_parallel_s_mean": float(np.mean([r["plan_parallel_s"] for r in mine])),
+            "plan_iterations_mean": float(np.mean([r["plan_iterations"] for r in mine])),
+            "plan_converged_days": int(sum(bool(r["plan_converged"]) for r in mine)),
+            "plan_messages": int(sum(r["plan_messages"] for r in mine)),
         }
     return out
 
@@ -296,7 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policy",
         required=True,
-        help="comma-separated: policy.pt, ppo_policies.pt, rule:uncoordinated, "
+        help="comma-separated: policy.pt, ppo_policies.pt, oracle, admm, rule:uncoordinated, "
         "rule:price_following",
     )
     p.add_argument("--days", default="december", help="december or YYYY-MM-DD,YYYY-MM-DD")

@@ -163,6 +163,38 @@ class AgentGradients:
     actor_loss: torch.Tensor  # (n,)
     critic_loss: torch.Tensor  # (n,)
     entropy: torch.Tensor  # (n,)
+    actor_norm: torch.Tensor  # (n,) ||actor gradient|| before clipping
+    critic_norm: torch.Tensor  # (n,) ||critic gradient|| before clipping
+
+
+def clip_agent_norms(
+    grads: Mapping[str, torch.Tensor], max_norm: float
+) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+    """Scale each agent's actor gradient to norm ≤ ``max_norm``; the critic's is left as it is.
+
+    ``torch.nn.utils.clip_grad_norm_`` per agent (CleanRL's ``max_grad_norm``), done at the
+    agent before its innovation is formed, so one agent's outlier day moves the shared aggregate
+    by a bounded amount and, in LA-DPPO, cannot sit in the aggregate for S iterations at full
+    size. The actor only: the instability it was tried against is the actor's (``algos``: it does
+    not prevent it, so it is off by default), while the critic's per-agent norms are ~30 at the
+    start and ~2–10 later (120 EVs, ieee33): one bound for both would clip every critic upload
+    of the first iterations. ``max_norm`` 0 turns it
+    off. Returns the gradients and the actor's and critic's norms before clipping, (n,) each.
+    """
+    sq = {"actor": 0.0, "critic": 0.0}
+    for name, g in grads.items():
+        part = "actor" if is_actor(name) else "critic"
+        sq[part] = sq[part] + g.double().pow(2).flatten(1).sum(1)
+    norms = {k: torch.as_tensor(v, dtype=torch.float64).sqrt() for k, v in sq.items()}
+    if max_norm <= 0:
+        return dict(grads), norms["actor"], norms["critic"]
+    scale = (max_norm / (norms["actor"] + 1e-6)).clamp(max=1.0)
+    out = {}
+    for name, g in grads.items():
+        if is_actor(name):
+            g = g * scale.to(g.dtype).reshape(-1, *([1] * (g.dim() - 1)))
+        out[name] = g
+    return out, norms["actor"], norms["critic"]
 
 
 def per_agent_gradients(
@@ -172,8 +204,10 @@ def per_agent_gradients(
     clip_epsilon: float,
     entropy_coef: float,
     stacked: bool = False,
+    max_grad_norm: float = 0.0,
 ) -> AgentGradients:
-    """∇ of every agent's own loss in one ``vmap(grad(...))`` over the agent axis.
+    """∇ of every agent's own loss in one ``vmap(grad(...))`` over the agent axis, each agent's
+    actor part clipped to ``max_grad_norm`` (:func:`clip_agent_norms`).
 
     ``params`` are the shared policy's tensors (``stacked=False``) or stacked per-agent tensors
     (n, *shape) (``stacked=True``). ``model`` gives the architecture (its own weights unused).
@@ -183,7 +217,10 @@ def per_agent_gradients(
     fn = vmap(grad(loss, has_aux=True), in_dims=(0 if stacked else None, 0, 0, 0, 0, 0, 0))
     detached = {k: v.detach() for k, v in params.items()}
     grads, aux = fn(detached, *batch.as_tuple())
-    return AgentGradients(grads, aux["actor_loss"], aux["critic_loss"], aux["entropy"])
+    grads, actor_norm, critic_norm = clip_agent_norms(grads, max_grad_norm)
+    return AgentGradients(
+        grads, aux["actor_loss"], aux["critic_loss"], aux["entropy"], actor_norm, critic_norm
+    )
 
 
 def flat_agent_gradients(

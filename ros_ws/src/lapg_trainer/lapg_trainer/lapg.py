@@ -87,6 +87,7 @@ class LapgConfig:
     max_staleness: int = 2
     threshold_basis: ThresholdBasis = "gradient"
     always_upload: bool = False  # DPPO: every agent uploads every iteration
+    max_step_norm: float = 0.0  # largest ||θ^{k+1} − θ^k||/α of the actor (0: no bound)
 
     def __post_init__(self) -> None:
         if self.d < 1 or self.xi < 0 or self.max_staleness < 0:
@@ -95,6 +96,8 @@ class LapgConfig:
             raise ValueError("sigma2 must be >= 0, or None to estimate it")
         if self.threshold_basis not in ("gradient", "step"):
             raise ValueError("threshold_basis must be 'gradient' or 'step'")
+        if self.max_step_norm < 0:
+            raise ValueError("max_step_norm must be >= 0 (0: no bound)")
 
 
 @dataclass(frozen=True)
@@ -326,12 +329,36 @@ class LapgServer:
         self.critic_opt.step()
         for p in self.params.values():
             p.grad = None
+        self._bound_step(before)
         step_sq = float((self._actor_flat() - before).pow(2).sum()) / self.actor_lr**2
         agg_sq = float(self.aggregate_actor.pow(2).sum())
         basis = agg_sq if self.config.threshold_basis == "gradient" else step_sq
         self.history = [*self.history, basis][-self.config.d :]
         self.n_steps += 1
         return StepInfo(agg_sq, step_sq)
+
+    @torch.no_grad()
+    def _bound_step(self, before: torch.Tensor) -> None:
+        """Scale the actor's Adam step back to ||Δθ|| ≤ ``max_step_norm``·α (a trust region).
+
+        Adam takes steps of ~α per parameter along any gradient that stays the same, whatever
+        its size. The lazy aggregate ∇^k is mostly stale memories once few agents upload, so it
+        changes little between iterations and Adam's steps grow towards α·√P (``algos``: what
+        the bound was tried against; it is off by default). Adam's moments are kept as they are.
+        """
+        cap = self.config.max_step_norm
+        if cap <= 0:
+            return
+        delta = self._actor_flat() - before
+        norm = float(delta.norm()) / self.actor_lr
+        if norm <= cap:
+            return
+        flat = before + delta * (cap / norm)
+        pieces = self.layout.unflatten(
+            torch.cat([flat, torch.zeros(self.layout.n_critic, dtype=flat.dtype)])
+        )
+        for name in actor_names(self.layout):
+            self.params[name].copy_(pieces[name].to(self.params[name].dtype))
 
     def _actor_flat(self) -> torch.Tensor:
         names = actor_names(self.layout)

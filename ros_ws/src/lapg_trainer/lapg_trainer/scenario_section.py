@@ -95,6 +95,21 @@ TRAIN_SECTION = section(
     entropy_coef=Field(
         float, "weight of the entropy bonus in the actor loss", default=0.0, min=0.0, max=10.0
     ),
+    max_grad_norm=Field(
+        float,
+        "each agent's actor gradient is clipped to this norm before it is uploaded "
+        "(0: no clipping; the critic's is never clipped)",
+        default=0.0,
+        min=0.0,
+        max=1e9,
+    ),
+    max_step_norm=Field(
+        float,
+        "largest ||Δθ||/α of the actor's Adam step (a trust region; PPO: per agent; 0: none)",
+        default=0.0,
+        min=0.0,
+        max=1e9,
+    ),
     advantage_norm=Field(
         str,
         "agent: each agent standardises its own day's advantages (decision ticks); none: raw",

@@ -1,0 +1,1 @@
+"""Model-based baselines: the perfect-foresight oracle and ADMM distributed control."""

@@ -1,0 +1,202 @@
+"""ADMM distributed control, the paper's model-based benchmark (Sec. V; refs. tang2019distributed,
+wang2021three): charging-station groups and the DSO coordinate the day's schedule by ADMM.
+
+The day's problem is the centralised one of ``oracle.solve_centralised`` with the demand and PV
+of the reduced scenarios (``scenarios``) in place of the real day:
+
+    min  Σ_g f_g(X_g) + g(Z)   s.t.  X_g = Z_g  for every station group g,
+
+with X_g = (P_g,t, Q_g,t)_t the group's summed charging P and injected Q per tick (kW, kvar),
+f_g = −(FR value of the group's EVs) over their own constraints (``day_problem.EvBlock``: each
+group schedules its own EVs with perfect knowledge of their models and parameters), and g the
+DSO's expected day cost over the scenarios with the groups' injections at their buses
+(``day_problem.FeederBlock``). Scaled ADMM (Boyd et al., "Distributed optimization and
+statistical learning via ADMM", 2011, §3.1.1):
+
+    X_g ← argmin f_g(X_g) + ρ/2 ‖X_g − Z_g + U_g‖²      (each group, in parallel)
+    Z   ← argmin g(Z) + ρ/2 ‖X − Z + U‖²                (the DSO)
+    U   ← U + X − Z
+
+Each iteration every group sends X_g to the DSO and receives Z_g − U_g (2 messages per group;
+ρU_g is the price the DSO quotes per kW of the group per tick). Stopping: the primal residual
+‖X − Z‖ and the dual residual ρ‖Z − Z_prev‖ below ε_pri, ε_dual of Boyd §3.3.1; ρ is adapted by
+residual balancing (§3.4.1, μ = 10, τ = 2). ρ enters the programs as cvxpy parameters through
+√ρ, so every iteration re-solves the compiled programs without rebuilding them.
+
+The resulting EV schedule (each group's last X-update) is then executed on the real day in the
+environment like the oracle's (``oracle.follow_actions``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+
+from .day_problem import EvBlock, EvDay, FeederBlock, GridDay, Schedule, solve
+
+
+@dataclass(frozen=True)
+class AdmmConfig:
+    """ADMM's settings (kW, GBP)."""
+
+    rho: float = 3e-4  # initial ρ, GBP per kW² per tick (fewest iterations of 3e-4, 1e-3, 3e-3)
+    max_iterations: int = 200
+    eps_abs_kw: float = 0.01  # primal absolute tolerance per coupling value
+    eps_abs_gbp_per_kw: float = 1e-4  # dual absolute tolerance per coupling value
+    eps_rel: float = 1e-3
+    mu: float = 10.0  # residual balancing: change ρ when one residual is μ× the other
+    tau: float = 2.0  # … by this factor
+    solver_tol: float = 1e-7
+
+
+@dataclass
+class AdmmResult:
+    """The schedule ADMM agreed on and how it got there."""
+
+    schedule: Schedule
+    converged: bool
+    iterations: int
+    primal_residual_kw: list[float] = field(default_factory=list)
+    dual_residual_gbp_per_kw: list[float] = field(default_factory=list)
+    rho: list[float] = field(default_factory=list)
+    objective_gbp: list[float] = field(default_factory=list)  # Σ f_g(X_g) + g(Z) per iteration
+    messages: int = 0
+    wall_s: float = 0.0  # all solves one after another, as run here
+    parallel_wall_s: float = 0.0  # the slowest group plus the DSO, per iteration, summed
+
+    @property
+    def welfare_gbp(self) -> float:
+        return -self.objective_gbp[-1] if self.objective_gbp else float("nan")
+
+
+class _Group:
+    """One charging-station group's X-update program (compiled once)."""
+
+    def __init__(self, ev: EvDay) -> None:
+        T = ev.n_ticks
+        self.block = EvBlock(ev)
+        p, q = self.block.station_injections([np.arange(ev.n)])
+        self.x_p, self.x_q = cp.reshape(p, (T,), order="C"), cp.reshape(q, (T,), order="C")
+        self.sqrt_rho = cp.Parameter(nonneg=True)
+        self.target_p, self.target_q = cp.Parameter(T), cp.Parameter(T)  # √ρ (Z − U)
+        prox = cp.sum_squares(self.sqrt_rho * self.x_p - self.target_p) + cp.sum_squares(
+            self.sqrt_rho * self.x_q - self.target_q
+        )
+        self.f = -self.block.value_gbp
+        self.problem = cp.Problem(cp.Minimize(self.f + 0.5 * prox), self.block.constraints)
+
+    def update(self, rho: float, z_minus_u: np.ndarray, tol: float) -> tuple[np.ndarray, float]:
+        """X_g ← argmin f_g + ρ/2 ‖X_g − (Z_g − U_g)‖²; (X_g (T, 2), solve seconds)."""
+        s = float(np.sqrt(rho))
+        self.sqrt_rho.value = s
+        self.target_p.value = s * z_minus_u[:, 0]
+        self.target_q.value = s * z_minus_u[:, 1]
+        secs = solve(self.problem, tol)
+        return np.stack([self.x_p.value, self.x_q.value], axis=1), secs
+
+
+class _Dso:
+    """The DSO's Z-update program over all scenarios (compiled once)."""
+
+    def __init__(self, grid: GridDay, buses: np.ndarray, n_ticks: int) -> None:
+        G = len(buses)
+        n_bus = grid.model.feeder.n_bus
+        c = np.zeros((G, n_bus))
+        c[np.arange(G), buses] = 1.0
+        self.z_p, self.z_q = cp.Variable((n_ticks, G)), cp.Variable((n_ticks, G))
+        feeders = [
+            FeederBlock(grid.model, grid.price_gbp_per_kwh, case, self.z_p @ c, self.z_q @ c)
+            for case in grid.cases
+        ]
+        self.g = sum(
+            case.probability * f.cost_gbp for case, f in zip(grid.cases, feeders, strict=True)
+        )
+        self.sqrt_rho = cp.Parameter(nonneg=True)
+        self.target_p, self.target_q = cp.Parameter((n_ticks, G)), cp.Parameter((n_ticks, G))
+        prox = cp.sum_squares(self.sqrt_rho * self.z_p - self.target_p) + cp.sum_squares(
+            self.sqrt_rho * self.z_q - self.target_q
+        )
+        cons = [c_ for f in feeders for c_ in f.constraints]
+        self.problem = cp.Problem(cp.Minimize(self.g + 0.5 * prox), cons)
+
+    def update(self, rho: float, x_plus_u: np.ndarray, tol: float) -> tuple[np.ndarray, float]:
+        """Z ← argmin g + ρ/2 ‖Z − (X + U)‖²; (Z (T, G, 2), solve seconds)."""
+        s = float(np.sqrt(rho))
+        self.sqrt_rho.value = s
+        self.target_p.value = s * x_plus_u[:, :, 0]
+        self.target_q.value = s * x_plus_u[:, :, 1]
+        secs = solve(self.problem, tol)
+        return np.stack([self.z_p.value, self.z_q.value], axis=2), secs
+
+
+def station_groups(ev: EvDay, station_index: np.ndarray) -> list[np.ndarray]:
+    """EV indices per station group that has EVs, in station order."""
+    return [np.flatnonzero(station_index == s) for s in np.unique(station_index)]
+
+
+def solve_admm(
+    ev: EvDay,
+    grid: GridDay,
+    groups: Sequence[np.ndarray],
+    config: AdmmConfig | None = None,
+) -> AdmmResult:
+    """Run ADMM between the station groups ``groups`` (EV index arrays) and the DSO."""
+    cfg = config or AdmmConfig()
+    T, G = ev.n_ticks, len(groups)
+    buses = []
+    for idx in groups:
+        b = np.unique(ev.bus_index[idx])
+        if b.size != 1:
+            raise ValueError(f"a station group spans buses {b.tolist()}: one bus per group")
+        buses.append(int(b[0]))
+    t_build = time.perf_counter()
+    members = [_Group(ev.select(idx)) for idx in groups]
+    dso = _Dso(grid, np.asarray(buses), T)
+    out = AdmmResult(
+        Schedule(np.zeros((T, ev.n)), np.zeros((T, ev.n)), np.zeros((T, ev.n))), False, 0
+    )
+    out.wall_s = out.parallel_wall_s = time.perf_counter() - t_build
+    x = np.zeros((T, G, 2))
+    z = np.zeros((T, G, 2))
+    u = np.zeros((T, G, 2))
+    rho = cfg.rho
+    n_coupled = x.size
+    for k in range(1, cfg.max_iterations + 1):
+        secs = []
+        for g, m in enumerate(members):
+            x[:, g], s = m.update(rho, z[:, g] - u[:, g], cfg.solver_tol)
+            secs.append(s)
+        z_prev = z
+        z, s_dso = dso.update(rho, x + u, cfg.solver_tol)
+        u = u + x - z
+        out.wall_s += sum(secs) + s_dso
+        out.parallel_wall_s += max(secs) + s_dso
+        out.messages += 2 * G
+        r = float(np.linalg.norm(x - z))
+        s_dual = float(rho * np.linalg.norm(z - z_prev))
+        out.primal_residual_kw.append(r)
+        out.dual_residual_gbp_per_kw.append(s_dual)
+        out.rho.append(rho)
+        out.objective_gbp.append(float(sum(m.f.value for m in members) + dso.g.value))
+        out.iterations = k
+        eps_pri = np.sqrt(n_coupled) * cfg.eps_abs_kw + cfg.eps_rel * max(
+            float(np.linalg.norm(x)), float(np.linalg.norm(z))
+        )
+        eps_dual = np.sqrt(n_coupled) * cfg.eps_abs_gbp_per_kw + cfg.eps_rel * float(
+            np.linalg.norm(rho * u)
+        )
+        if k > 1 and r <= eps_pri and s_dual <= eps_dual:  # k = 1: Z_prev is the zero start
+            out.converged = True
+            break
+        if r > cfg.mu * s_dual:
+            rho, u = rho * cfg.tau, u / cfg.tau
+        elif s_dual > cfg.mu * r:
+            rho, u = rho / cfg.tau, u * cfg.tau
+    out.schedule = Schedule.merge(
+        [(idx, m.block.schedule()) for idx, m in zip(groups, members, strict=True)], ev.n
+    )
+    return out

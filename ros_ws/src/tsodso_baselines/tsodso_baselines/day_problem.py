@@ -1,0 +1,381 @@
+"""The day of EVs and feeder as one convex program: the common ground of the oracle and ADMM.
+
+Two blocks, both in cvxpy, vectorised over ticks (no Python loop over EVs, ticks or buses):
+
+* :class:`EvBlock`: the EVs of one day with perfect knowledge of their mobility (``DayPlan``),
+  limits, the TSO's day-ahead λ^FR and R̃, and κ. Its constraints are the environment's action
+  mapping read as a feasible set (``ev_agents.dispatch``: eqs. action, tran_meesc, tran_meesd,
+  ev storage soc, the departure guarantee), with charging P^c and discharging P^d as two
+  non-negative variables (the usual convex reading of eq. ev storage soc; simultaneous charge and
+  discharge wastes energy, which no optimum does while prices are positive). Its value is the FR
+  part of eq. reward dso: Σ (λFR·R − κ(R̃ − R))·Δt.
+* :class:`FeederBlock`: the DSO's DistFlow OPF of every tick (``dso_node.distflow``, eqs. dso obj …
+  pf_dg; the same statement as ``tests/dso/distflow_reference.py``) for one case of the feeder's
+  uncertain inputs (demand, PV), with the EVs' per-bus P and Q as expressions. Its value is the
+  day's DSO cost Σ_t objective_t·Δt (GBP); its balance duals are the P- and Q-LMPs.
+
+``max FR(EV) − Σ_s p_s cost_s`` over both is the welfare of the day. At its optimum the balance
+duals price every EV's P and Q so that each EV's own reward, eq. reward dso at those prices, is
+maximal over its feasible set (the KKT conditions of the joint program are those of every EV's
+problem at the LMPs and of the DSO's OPF at the EVs' injections): the price-taking equilibrium,
+which the DSO's per-tick OPF reproduces when the EVs execute it.
+
+Exactness. The environment re-solves a tick whose SOC relaxation is inexact with the losses
+surcharged by w = 2 max(|λ^T|, tb) (``DistFlowModel``, "Exactness re-solve"); that happens when
+λ^T < 0 makes burning energy in the wires pay. The feeder block surcharges the losses of exactly
+the ticks where some branch's losses would earn money (:func:`loss_surcharge_gbp_per_kwh`) by the
+same w, so its optimum stays a power flow.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+
+from dso_node.distflow import DistFlowModel
+from tsodso_core.clock import TICK_H
+from tsodso_core.fleet import DayPlan, EvLimits
+
+THROUGHPUT_TIEBREAK_GBP_PER_KWH = 1e-4  # the DSO's loss tie-break: ≪ prices, ≫ solver tolerance
+
+
+# ------------------------------------------------------------------------------- inputs
+@dataclass(frozen=True)
+class EvDay:
+    """What the EVs of one day are (perfect knowledge): arrays over ticks are (T, n)."""
+
+    limits: EvLimits
+    plan: DayPlan
+    fr_scheduled_kw: np.ndarray  # R̃ (T, n), kW per vehicle
+    fr_price_gbp_per_kw_h: np.ndarray  # λ^FR (T,)
+    kappa_gbp_per_kw_h: float
+    bus_index: np.ndarray  # (n,) feeder bus index of each EV
+    n_ticks: int
+
+    @property
+    def n(self) -> int:
+        return self.limits.n
+
+    def select(self, idx: np.ndarray | Sequence[int]) -> EvDay:
+        """The same day for a subset of the EVs (one charging-station group)."""
+        idx = np.asarray(idx, dtype=int)
+        return EvDay(
+            self.limits.select(idx),
+            self.plan.select(idx),
+            self.fr_scheduled_kw[:, idx],
+            self.fr_price_gbp_per_kw_h,
+            self.kappa_gbp_per_kw_h,
+            self.bus_index[idx],
+            self.n_ticks,
+        )
+
+
+@dataclass(frozen=True)
+class GridCase:
+    """One case of the feeder's uncertain inputs over the day, with its probability."""
+
+    load_p_kw: np.ndarray  # (T, n_bus), demand +
+    load_q_kvar: np.ndarray  # (T, n_bus)
+    pv_avail_kw: np.ndarray  # (T, n_pv)
+    probability: float = 1.0
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class GridDay:
+    """The DSO's side of a day: its OPF model, λ^T per tick and the cases to plan against."""
+
+    model: DistFlowModel
+    price_gbp_per_kwh: np.ndarray  # λ^T (T,)
+    cases: tuple[GridCase, ...]
+
+    def __post_init__(self) -> None:
+        p = np.array([c.probability for c in self.cases])
+        if not self.cases or (p < 0).any() or abs(p.sum() - 1.0) > 1e-9:
+            raise ValueError(f"GridDay needs cases with probabilities >= 0 summing to 1, got {p}")
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Set-points of every EV and tick, (T, n) kW / kvar per vehicle (eq. action's P, Q, R)."""
+
+    p_kw: np.ndarray  # > 0 charging
+    q_kvar: np.ndarray  # > 0 injected
+    fr_kw: np.ndarray  # upward reserve held
+
+    def select(self, idx: np.ndarray | Sequence[int]) -> Schedule:
+        idx = np.asarray(idx, dtype=int)
+        return Schedule(self.p_kw[:, idx], self.q_kvar[:, idx], self.fr_kw[:, idx])
+
+    @staticmethod
+    def merge(parts: Sequence[tuple[np.ndarray, Schedule]], n: int) -> Schedule:
+        """One schedule of n EVs from (indices, schedule) parts covering them."""
+        t = parts[0][1].p_kw.shape[0]
+        out = [np.zeros((t, n)) for _ in range(3)]
+        for idx, s in parts:
+            for arr, part in zip(out, (s.p_kw, s.q_kvar, s.fr_kw), strict=True):
+                arr[:, idx] = part
+        return Schedule(*out)
+
+
+# ------------------------------------------------------------------------------- EVs
+class EvBlock:
+    """The EVs' variables, constraints and FR value over one day (module docstring).
+
+    Per EV i and tick t (A = plugged in, Δt = TICK_H, η, P̄, S̄, E̲, Ē from ``EvLimits``):
+    0 ≤ P^c, P^d ≤ P̄·A; 0 ≤ R ≤ R̃·A; ‖(P^c − P^d, Q)‖ ≤ S̄·A; P − R ≥ −P̄;
+    P − R ≥ (E̲ − E_t)η/Δt (the reserve is energy-backed, eq. action step 3);
+    P ≤ (Ē − E_t)/(ηΔt); E_{t+1} = E_t + (ηP^c − P^d/η)Δt − E^rd_t (eq. ev storage soc);
+    E̲ ≤ E ≤ Ē; and with k = ticks to the next deadline, E_{t+1} ≥ E* − (k − 1)P̄ηΔt (the
+    departure guarantee of ``map_actions``: exactly the schedules that meet every target).
+    """
+
+    def __init__(self, ev: EvDay) -> None:
+        T, n = ev.n_ticks, ev.n
+        lim, plan = ev.limits, ev.plan
+        a = plan.connected[:T].astype(float)
+        pmax, smax, eta = lim.p_max_kw, lim.s_max_kva, lim.efficiency
+        dt = TICK_H
+        self.ev = ev
+        self.pc = cp.Variable((T, n), nonneg=True)
+        self.pd = cp.Variable((T, n), nonneg=True)
+        self.q = cp.Variable((T, n))
+        self.r = cp.Variable((T, n), nonneg=True)
+        self.e = cp.Variable((T + 1, n))
+        p = self.pc - self.pd
+        e_now = self.e[:-1]
+        r_sched = ev.fr_scheduled_kw[:T] * a
+        cons = [
+            self.pc <= pmax[None, :] * a,
+            self.pd <= pmax[None, :] * a,
+            self.r <= r_sched,
+            p - self.r >= -pmax[None, :],
+            p - self.r >= cp.multiply(lim.e_min_kwh[None, :] - e_now, eta[None, :] / dt),
+            p <= cp.multiply(lim.e_max_kwh[None, :] - e_now, 1.0 / (eta[None, :] * dt)),
+            self.e[0] == plan.e_init_kwh,
+            self.e[1:]
+            == e_now
+            + dt * (cp.multiply(self.pc, eta[None, :]) - cp.multiply(self.pd, 1.0 / eta[None, :]))
+            - plan.travel_energy_kwh[:T],
+            self.e >= np.broadcast_to(lim.e_min_kwh, (T + 1, n)),
+            self.e <= np.broadcast_to(lim.e_max_kwh, (T + 1, n)),
+            cp.SOC(
+                cp.vec(smax[None, :] * a, order="C"),
+                cp.vstack([cp.vec(p, order="C"), cp.vec(self.q, order="C")]),
+                axis=0,
+            ),
+        ]
+        ttd = plan.ticks_to_departure[:T]
+        due = np.isfinite(ttd) & (a > 0)
+        if due.any():
+            tt, ii = np.nonzero(due)
+            need = (
+                plan.pending_target_kwh[:T][tt, ii] - (ttd[tt, ii] - 1.0) * pmax[ii] * eta[ii] * dt
+            )
+            e_next = cp.vec(self.e[1:], order="C")
+            cons.append(e_next[tt * n + ii] >= need)
+        self.constraints = cons
+        lfr = ev.fr_price_gbp_per_kw_h[:T, None]
+        kappa = ev.kappa_gbp_per_kw_h
+        #: Σ (λFR·R − κ(R̃ − R))·Δt, GBP over EVs and ticks (eq. reward dso, its FR part)
+        self.fr_value_gbp = dt * cp.sum(cp.multiply(lfr + kappa, self.r)) - dt * kappa * float(
+            r_sched.sum()
+        )
+        #: what the EVs maximise: the FR value less a tiny price on throughput, so that a net P
+        #: is never split into simultaneous charge and discharge (which wastes energy, costs
+        #: nothing when λ^T = 0, and would leave the program's E below what the EVs then have)
+        self.value_gbp = self.fr_value_gbp - THROUGHPUT_TIEBREAK_GBP_PER_KWH * dt * cp.sum(
+            self.pc + self.pd
+        )
+        self.p_kw = p
+
+    def bus_injections(self, n_bus: int) -> tuple[Any, Any]:
+        """(P per bus (T, n_bus) kW charging, Q per bus kvar injected) as expressions."""
+        c = np.zeros((self.ev.n, n_bus))
+        c[np.arange(self.ev.n), self.ev.bus_index] = 1.0
+        return self.p_kw @ c, self.q @ c
+
+    def station_injections(self, groups: Sequence[np.ndarray]) -> tuple[Any, Any]:
+        """(P, Q) summed per group of EV indices: (T, G) expressions."""
+        c = np.zeros((self.ev.n, len(groups)))
+        for g, idx in enumerate(groups):
+            c[np.asarray(idx, dtype=int), g] = 1.0
+        return self.p_kw @ c, self.q @ c
+
+    def schedule(self) -> Schedule:
+        """The solved set-points (call after the problem is solved)."""
+        a = self.ev.plan.connected[: self.ev.n_ticks]
+        p = np.where(a, self.pc.value - self.pd.value, 0.0)
+        q = np.where(a, self.q.value, 0.0)
+        r = np.where(a, np.maximum(self.r.value, 0.0), 0.0)
+        return Schedule(p, q, r)
+
+
+# ------------------------------------------------------------------------------- feeder
+def loss_surcharge_gbp_per_kwh(
+    price_gbp_per_kwh: np.ndarray, tiebreak: float, r_pu: np.ndarray, x_pu: np.ndarray, eps: float
+) -> np.ndarray:
+    """w per tick: 2 max(|λ^T|, tb) on the ticks where some branch's losses earn money, i.e.
+    (λ^T + tb) r + λ^T ε^gd x < 0 (the objective then falls with l and the relaxation burns
+    energy; the environment's first re-solve uses this w), else 0."""
+    lam = np.asarray(price_gbp_per_kwh, dtype=float)
+    pays = ((lam[:, None] + tiebreak) * r_pu[None, :] + lam[:, None] * eps * x_pu[None, :]) < 0
+    return np.where(pays.any(axis=1), 2.0 * np.maximum(np.abs(lam), tiebreak), 0.0)
+
+
+class FeederBlock:
+    """The DistFlow OPF of every tick of one :class:`GridCase` (eqs. dso obj … pf_dg).
+
+    ``ev_p_kw`` and ``ev_q_kvar`` are (T, n_bus) expressions or arrays of the EVs' per-bus
+    charging P and injected Q. All grid quantities are in p.u. of S_base as in
+    ``DistFlowModel``; ``cost_gbp`` is Σ_t objective_t·Δt (purchase at λ^T, DG, slack
+    penalties, loss tie-break and surcharge).
+    """
+
+    def __init__(
+        self,
+        model: DistFlowModel,
+        price_gbp_per_kwh: np.ndarray,
+        case: GridCase,
+        ev_p_kw: Any,
+        ev_q_kvar: Any,
+    ) -> None:
+        f, s = model.feeder, model.settings
+        T = len(price_gbp_per_kwh)
+        n, m = f.n_bus, f.n_branch
+        g, k = len(model.dg_units), len(model.pv_units)
+        sb = f.base_kva
+        r, x = f.r_pu, f.x_pu
+        fr, to = f.branch_from, f.branch_to
+        a_out = _incidence(fr, n)  # (n, m): 1 where the branch leaves the bus
+        a_in = _incidence(to, n)
+        root = np.zeros(n)
+        root[f.root] = 1.0
+        c_dg = _incidence(model.dg_bus_idx, n) if g else np.zeros((n, 0))
+        c_pv = _incidence(model.pv_bus_idx, n) if k else np.zeros((n, 0))
+        self.pg, self.qg = cp.Variable(T), cp.Variable(T)
+        P, Q = cp.Variable((T, m)), cp.Variable((T, m))
+        ell = cp.Variable((T, m), nonneg=True)
+        nu = cp.Variable((T, n))
+        sv, sa = cp.Variable((T, n), nonneg=True), cp.Variable((T, m), nonneg=True)
+        self.P, self.Q, self.l, self.nu = P, Q, ell, nu
+        demand_p = case.load_p_kw[:T] / sb + ev_p_kw / sb
+        demand_q = case.load_q_kvar[:T] / sb - ev_q_kvar / sb
+        supply_p = cp.reshape(self.pg, (T, 1), order="C") @ root[None, :]
+        supply_q = cp.reshape(self.qg, (T, 1), order="C") @ root[None, :]
+        supply_p = supply_p + (P - cp.multiply(ell, r[None, :])) @ a_in.T - P @ a_out.T
+        supply_q = supply_q + (Q - cp.multiply(ell, x[None, :])) @ a_in.T - Q @ a_out.T
+        cons: list[Any] = []
+        dg_cost: Any = 0.0
+        if g:
+            pdg, qdg, tdg = cp.Variable((T, g)), cp.Variable((T, g)), cp.Variable((T, g))
+            supply_p = supply_p + pdg @ c_dg.T
+            supply_q = supply_q + qdg @ c_dg.T
+            pmin = np.array([u.p_min_kw for u in model.dg_units]) / sb
+            pmax = np.array([u.p_max_kw for u in model.dg_units]) / sb
+            smax = np.array([u.s_max_kva for u in model.dg_units]) / sb
+            tan = np.array([u.tan_phi for u in model.dg_units])
+            cp_ = np.array([u.cost_p_gbp_per_kwh for u in model.dg_units])
+            cq_ = np.array([u.cost_q_gbp_per_kvarh for u in model.dg_units])
+            cons += [
+                pdg >= pmin[None, :],
+                pdg <= pmax[None, :],
+                tdg >= qdg,
+                tdg >= -qdg,
+                tdg <= cp.multiply(pdg, tan[None, :]),
+                cp.SOC(
+                    cp.vec(np.broadcast_to(smax, (T, g)), order="C"),
+                    cp.vstack([cp.vec(pdg, order="C"), cp.vec(qdg, order="C")]),
+                    axis=0,
+                ),
+            ]
+            dg_cost = sb * (cp.sum(pdg @ cp_) + cp.sum(tdg @ cq_))
+        if k:
+            ppv, qpv = cp.Variable((T, k), nonneg=True), cp.Variable((T, k))
+            supply_p = supply_p + ppv @ c_pv.T
+            supply_q = supply_q + qpv @ c_pv.T
+            kva = np.array([u.inverter_kva for u in model.pv_units]) / sb
+            cons += [
+                ppv <= case.pv_avail_kw[:T] / sb,
+                cp.SOC(
+                    cp.vec(np.broadcast_to(kva, (T, k)), order="C"),
+                    cp.vstack([cp.vec(ppv, order="C"), cp.vec(qpv, order="C")]),
+                    axis=0,
+                ),
+            ]
+        self.pbal = supply_p == demand_p
+        self.qbal = supply_q == demand_q
+        nu_fr = nu[:, fr]
+        cons += [
+            self.pbal,
+            self.qbal,
+            nu[:, to]
+            == nu_fr
+            - 2 * (cp.multiply(P, r[None, :]) + cp.multiply(Q, x[None, :]))
+            + cp.multiply(ell, (r**2 + x**2)[None, :]),
+            nu[:, f.root] == s.v_root_pu**2,
+            nu <= s.v_max_pu**2 + sv,
+            nu >= s.v_min_pu**2 - sv,
+            ell <= cp.multiply(1 + sa, (f.ampacity_pu**2)[None, :]),
+            cp.SOC(
+                cp.vec(ell + nu_fr, order="C"),
+                cp.vstack(
+                    [
+                        cp.vec(2 * P, order="C"),
+                        cp.vec(2 * Q, order="C"),
+                        cp.vec(ell - nu_fr, order="C"),
+                    ]
+                ),
+                axis=0,
+            ),
+        ]
+        self.constraints = cons
+        lam = np.asarray(price_gbp_per_kwh, dtype=float)
+        w = loss_surcharge_gbp_per_kwh(lam, s.loss_tiebreak_gbp_per_kwh, r, x, s.epsilon_gd)
+        per_h = (
+            dg_cost
+            + sb * (lam @ self.pg + s.epsilon_gd * (lam @ self.qg))
+            + s.voltage_slack_cost_gbp_per_h * cp.sum(sv)
+            + s.ampacity_slack_cost_gbp_per_h * cp.sum(sa)
+            + s.loss_tiebreak_gbp_per_kwh * sb * cp.sum(ell @ r)
+            + sb * (w @ (ell @ (r + s.epsilon_gd * x)))
+        )
+        #: the day's DSO objective in GBP (its objective per hour times Δt, summed over ticks)
+        self.cost_gbp = TICK_H * per_h
+        self.sb_kw = sb
+
+    def lmps(self, probability: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """(P-LMP GBP/kWh, Q-LMP GBP/kvarh), (T, n_bus), from the balance duals of a solve in
+        which this case's cost carried weight ``probability`` and the day's cost is in GBP (Δt
+        per tick): −y/(S_base Δt p), the sign of ``tests/dso/distflow_reference.py``."""
+        scale = self.sb_kw * TICK_H * probability
+        return -self.pbal.dual_value / scale, -self.qbal.dual_value / scale
+
+
+def _incidence(bus_of: np.ndarray, n_bus: int) -> np.ndarray:
+    """(n_bus, len(bus_of)) 0/1 matrix with a 1 at (bus_of[j], j)."""
+    c = np.zeros((n_bus, len(bus_of)))
+    c[np.asarray(bus_of, dtype=int), np.arange(len(bus_of))] = 1.0
+    return c
+
+
+def solve(problem: cp.Problem, tol: float = 1e-7) -> float:
+    """Solve with Clarabel; the wall seconds. Raises when no optimum was reached.
+
+    A Clarabel failure at the tight tolerance (seen on ADMM's proximal programs at large ρ) is
+    retried once at Clarabel's default tolerances (1e-8 gap, 1e-8 feasibility, with its own
+    reduced-accuracy fallback).
+    """
+    t0 = time.perf_counter()
+    try:
+        problem.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
+    except cp.error.SolverError:
+        problem.solve(solver=cp.CLARABEL)
+    if problem.status not in ("optimal", "optimal_inaccurate"):
+        raise RuntimeError(f"the day's program ended {problem.status!r} (Clarabel)")
+    return time.perf_counter() - t0

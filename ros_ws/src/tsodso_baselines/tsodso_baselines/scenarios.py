@@ -1,0 +1,110 @@
+"""Demand and PV scenarios for the model-based baseline: drawn from training days, then reduced.
+
+ADMM distributed control plans the test day ahead without knowing its demand or PV (the paper's
+ref. wang2021three handles them "via scenario generation and reduction"). Here:
+
+* **Generation**: every training day of the neighbouring months of the test month (January and
+  November for December: the same season, never a December day) with the test day's day type
+  (weekday or weekend) is a candidate, equally likely; its SimBench demand of every bus and its
+  PV availability of every unit are one scenario (``dso_node.profiles.day_profiles``).
+* **Reduction**: fast forward selection (Heitsch & Römisch, "Scenario reduction algorithms in
+  stochastic programming", Comput. Optim. Appl. 24, 2003) down to ``k`` scenarios, with the
+  Euclidean distance between the day's feeder-total demand and PV profiles (kW, 96 + 96 values);
+  each dropped scenario's probability goes to its nearest kept one.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Sequence
+
+import numpy as np
+
+from dso_node.day import DsoDay
+from dso_node.profiles import day_profiles, split_of
+
+from .day_problem import GridCase
+
+NEIGHBOUR_MONTHS = {12: (1, 11)}  # test month → training months of the same season
+
+
+def candidate_days(day: dt.date) -> list[dt.date]:
+    """Training days of the neighbouring months with ``day``'s day type (weekday/weekend)."""
+    months = NEIGHBOUR_MONTHS.get(day.month)
+    if months is None:
+        raise ValueError(f"{day} is not a test day: scenarios are drawn for December days only")
+    weekend = day.weekday() >= 5
+    out = []
+    for m in months:
+        d = dt.date(day.year, m, 1)
+        while d.month == m:
+            if (d.weekday() >= 5) == weekend and split_of(d) == "train":
+                out.append(d)
+            d += dt.timedelta(days=1)
+    return out
+
+
+def case_of_day(dso: DsoDay, day: dt.date, probability: float) -> GridCase:
+    """The demand and PV of ``day`` on ``dso``'s feeder and devices, as one scenario."""
+    s = dso.setup
+    prof = day_profiles(dso.feeder, day, s.pv_units, bus_types=s.bus_types, load_scale=s.load_scale)
+    return GridCase(prof.load_p_kw, prof.load_q_kvar, prof.pv_avail_kw, probability, str(day))
+
+
+def fast_forward_selection(
+    distance: np.ndarray, probability: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the ``k`` kept scenarios (in selection order) and their new probabilities.
+
+    Each step keeps the scenario that most lowers the probability-weighted distance of the
+    others to their nearest kept one (Heitsch & Römisch 2003, Algorithm 2.4).
+    """
+    c = np.asarray(distance, dtype=float)
+    p = np.asarray(probability, dtype=float)
+    n = c.shape[0]
+    k = min(int(k), n)
+    if k < 1:
+        raise ValueError("keep at least one scenario")
+    kept: list[int] = []
+    nearest = np.full(n, np.inf)  # distance of each scenario to its nearest kept one
+    for _ in range(k):
+        best, best_val = -1, np.inf
+        for u in range(n):
+            if u in kept:
+                continue
+            d = np.minimum(nearest, c[:, u])
+            d[[*kept, u]] = 0.0
+            val = float(p @ d)
+            if val < best_val:
+                best, best_val = u, val
+        kept.append(best)
+        nearest = np.minimum(nearest, c[:, best])
+    owner = np.asarray(kept)[np.argmin(c[:, kept], axis=1)]
+    owner[kept] = kept
+    new_p = np.array([p[owner == j].sum() for j in kept])
+    return np.asarray(kept), new_p
+
+
+def reduced_cases(dso: DsoDay, day: dt.date, k: int) -> tuple[GridCase, ...]:
+    """The ``k`` reduced demand/PV scenarios of test day ``day`` (module docstring)."""
+    days = candidate_days(day)
+    cases = [case_of_day(dso, d, 1.0 / len(days)) for d in days]
+    feats = np.stack([np.concatenate([c.load_p_kw.sum(1), c.pv_avail_kw.sum(1)]) for c in cases])
+    dist = np.linalg.norm(feats[:, None, :] - feats[None, :, :], axis=-1)
+    idx, prob = fast_forward_selection(dist, np.full(len(days), 1.0 / len(days)), k)
+    return tuple(
+        GridCase(
+            cases[i].load_p_kw,
+            cases[i].load_q_kvar,
+            cases[i].pv_avail_kw,
+            float(pr),
+            cases[i].label,
+        )
+        for i, pr in zip(idx, prob, strict=True)
+    )
+
+
+def check_days(days: Sequence[dt.date]) -> None:
+    """Raise on a day no scenarios can be drawn for."""
+    for d in days:
+        candidate_days(d)
