@@ -1,8 +1,8 @@
 """The workspace's packages depend one way, and every package.xml declares what it imports.
 
 Layers (DESIGN): tsodso_msgs → tsodso_core → dso_node, tso_node → ev_agents → tsodso_env →
-tsodso_baselines (oracle, ADMM) → lapg_trainer, with the launch code (tsodso_bringup) on top. Imports are read from the source with
-``ast``: module-level and function-level ``import``/``from … import``, and
+tsodso_baselines (oracle, ADMM) → lapg_trainer, with the launch code (tsodso_bringup) on top.
+Imports are read from the source with ``ast``: module-level and function-level ``import``/``from … import``, and
 ``importlib.import_module`` or ``__import__`` called with a literal module name.
 """
 

@@ -170,6 +170,27 @@ def test_an_existing_evaluation_is_not_overwritten(tmp_path: Path, provider, cap
     assert (out / "evaluation.csv").read_text() == "kept\n"
 
 
+def test_a_cut_off_evaluation_resumes_with_the_days_it_lacks(tmp_path: Path, provider) -> None:
+    """--resume keeps the rows written, drops the frequency rows of an unfinished day, and
+    evaluates only what is missing; the summary covers every day asked for."""
+    out = tmp_path / "eval"
+    assert _evaluate(out, provider, "rule:uncoordinated") == 0
+    first = (out / "evaluation.csv").read_text()
+    with (out / "frequency.csv").open("a") as fh:  # a day cut off after some periods
+        fh.write("rule:uncoordinated,2016-12-04,0,0,0,49.5,49.5,49.2,0.1,0.5\n")
+    days = f"{DAY},2016-12-04"
+    argv = ["--scenario", str(SCENARIO), *SET_ARGS, "--policy", "rule:uncoordinated"]
+    argv += ["--days", days, "--out", str(out), "--no-progress", "--resume"]
+    assert main(argv, provider=provider) == 0
+    text = (out / "evaluation.csv").read_text()
+    assert text.startswith(first) and text.count("\n") == 3
+    with (out / "frequency.csv").open() as fh:
+        freq = list(csv.DictReader(fh))
+    assert len(freq) == 2 * 16 and sum(f["day"] == "2016-12-04" for f in freq) == 16
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["methods"]["rule:uncoordinated"]["days"] == 2
+
+
 def test_december_is_all_31_test_days() -> None:
     days = parse_eval_days("december")
     assert len(days) == 31 and days[0].isoformat() == "2016-12-01"

@@ -33,6 +33,7 @@ number.
 from __future__ import annotations
 
 import argparse
+import csv
 import datetime as dt
 import json
 import sys
@@ -394,6 +395,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override"
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on in an --out whose run was cut off: evaluate only the days it lacks",
+    )
     return p
 
 
@@ -406,28 +412,34 @@ def run(args: argparse.Namespace, provider: DayAheadProvider | None = None) -> d
     if not methods:
         raise EvaluationError("--policy is empty: name at least one policy file or rule")
     out = Path(args.out)
-    if (out / "evaluation.csv").exists():
+    if (out / "evaluation.csv").exists() and not args.resume:
         raise EvaluationError(
-            f"{out / 'evaluation.csv'} exists: pass another --out (nothing is overwritten)"
+            f"{out / 'evaluation.csv'} exists: pass another --out, or --resume to go on with "
+            "the days it lacks (nothing is overwritten)"
         )
+    rows = _resume(out) if args.resume else []
+    done = {(r["method"], r["day"]) for r in rows}
     out.mkdir(parents=True, exist_ok=True)
-    rows: list[dict[str, Any]] = []
-    csv = CsvAppender(out / "evaluation.csv", COLUMNS)
+    eval_csv = CsvAppender(out / "evaluation.csv", COLUMNS)
     freq_csv = CsvAppender(out / "frequency.csv", FREQ_COLUMNS)
     bar = tqdm(total=len(methods) * len(days), disable=args.no_progress, file=sys.stderr)
     try:
         for m in methods:
             for day in days:
                 bar.set_description(f"{Path(m.name).name} {day}")
-                row, freq = evaluate_day(env.core, m, day)
-                rows.append(row)
-                csv.write_rows([[row[c] for c in COLUMNS]])
-                freq_csv.write_rows([[f[c] for c in FREQ_COLUMNS] for f in freq])
+                if (m.name, day.isoformat()) not in done:
+                    row, freq = evaluate_day(env.core, m, day)
+                    rows.append(row)
+                    # frequency first: a day in evaluation.csv has all its periods written
+                    freq_csv.write_rows([[f[c] for c in FREQ_COLUMNS] for f in freq])
+                    eval_csv.write_rows([[row[c] for c in COLUMNS]])
                 bar.update(1)
     finally:
         bar.close()
-        csv.close()
+        eval_csv.close()
         freq_csv.close()
+    wanted = {(m.name, d.isoformat()) for m in methods for d in days}
+    rows = [r for r in rows if (r["method"], r["day"]) in wanted]
     summary = {
         "scenario": scenario.get("name", ""),
         "days": [d.isoformat() for d in days],
@@ -437,6 +449,48 @@ def run(args: argparse.Namespace, provider: DayAheadProvider | None = None) -> d
     write_json(out / "summary.json", summary)
     plot_cumulative(rows, out / "cumulative_revenue.png")
     return summary
+
+
+def _resume(out: Path) -> list[dict[str, Any]]:
+    """The rows an interrupted run wrote; frequency rows of days it did not finish are dropped."""
+    path = out / "evaluation.csv"
+    if not path.exists():
+        return []
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        if reader.fieldnames != list(COLUMNS):
+            raise EvaluationError(
+                f"{path} has other columns than this version writes: pass another --out"
+            )
+        rows = [_typed(r) for r in reader]
+    done = {(r["method"], r["day"]) for r in rows}
+    freq_path = out / "frequency.csv"
+    if freq_path.exists():
+        with freq_path.open(newline="") as fh:
+            keep = [r for r in csv.DictReader(fh) if (r["method"], r["day"]) in done]
+        with freq_path.open("w", newline="") as fh:
+            w = csv.DictWriter(fh, FREQ_COLUMNS, lineterminator="\n")
+            w.writeheader()
+            w.writerows(keep)
+    return rows
+
+
+def _typed(row: dict[str, str]) -> dict[str, Any]:
+    """A row of evaluation.csv with its numbers and flags typed again."""
+    out: dict[str, Any] = {}
+    for k, v in row.items():
+        if k in ("method", "day"):
+            out[k] = v
+        elif k == "plan_converged":
+            out[k] = v == "True"
+        elif k in ("n_voltage_violations", "n_periods_nadir_below_limit_delivered") or k in (
+            "plan_iterations",
+            "plan_messages",
+        ):
+            out[k] = int(float(v))
+        else:
+            out[k] = float(v)
+    return out
 
 
 def main(argv: Sequence[str] | None = None, provider: DayAheadProvider | None = None) -> int:
