@@ -2,8 +2,9 @@
 
 Layers (DESIGN): tsodso_msgs → tsodso_core → dso_node, tso_node → ev_agents → tsodso_env →
 tsodso_baselines (oracle, ADMM) → lapg_trainer, with the launch code (tsodso_bringup) on top.
-Imports are read from the source with ``ast``: module-level and function-level ``import``/``from … import``, and
-``importlib.import_module`` or ``__import__`` called with a literal module name.
+Imports are read from the source with ``ast``: module-level and function-level ``import`` and
+``from … import``, and ``importlib.import_module`` or ``__import__`` called with a literal
+module name.
 """
 
 from __future__ import annotations
