@@ -123,5 +123,5 @@ def test_scenarios_come_from_training_days_of_the_same_kind(core_16) -> None:
     assert len(cases) == 3 and sum(c.probability for c in cases) == pytest.approx(1.0)
     assert all(dt.date.fromisoformat(c.label) in days for c in cases)
     GridDay(core_16.dso.opf, np.zeros(16), cases)  # the probabilities pass GridDay's check
-    with pytest.raises(ValueError, match="not a test day"):
-        candidate_days(dt.date(2016, 6, 1))
+    june = candidate_days(dt.date(2016, 6, 1))  # a Wednesday: its neighbours' weekdays
+    assert {d.month for d in june} == {5, 7} and all(d.weekday() < 5 for d in june)

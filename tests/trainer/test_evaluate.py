@@ -248,3 +248,37 @@ def test_report_keeps_each_runs_small_files(tmp_path: Path) -> None:
     kept = out / "training" / "dppo-seed3"
     assert (kept / "metrics.csv").read_text() == (runs / "dppo-3" / "metrics.csv").read_text()
     assert sorted(p.name for p in kept.iterdir()) == ["metrics.csv", "train.json"]
+
+
+# ----------------------------------------------------------------------------- compare
+def _eval_folder(folder: Path, method: str, totals: list[float]) -> None:
+    """An evaluation.csv as scripts/evaluate writes it, with the given daily totals."""
+    folder.mkdir(parents=True)
+    with (folder / "evaluation.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, COLUMNS)
+        w.writeheader()
+        for k, total in enumerate(totals):
+            row = dict.fromkeys(COLUMNS, 0.0)
+            row.update(method=method, day=f"2016-12-{k + 1:02d}", total_gbp=total)
+            row.update(user_satisfaction=1.0, plan_converged=True)
+            w.writerow(row)
+
+
+def test_compare_averages_seeds_and_keeps_the_common_days(tmp_path: Path) -> None:
+    from lapg_trainer import compare
+
+    learning = tmp_path / "learning"
+    _eval_folder(learning / "la-dppo-seed0", "a.pt", [10.0, 20.0, 30.0])
+    _eval_folder(learning / "la-dppo-seed1", "b.pt", [14.0, 24.0, 34.0])
+    _eval_folder(tmp_path / "admm", "admm", [5.0, 5.0])  # still running: two days so far
+    out = tmp_path / "cmp"
+    argv = ["--learning", str(learning), "--evaluations", str(tmp_path / "admm")]
+    assert compare.main([*argv, "--out", str(out)]) == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["days"] == ["2016-12-01", "2016-12-02"]
+    la = doc["methods"]["la-dppo"]
+    assert la["cumulative_total_gbp"] == pytest.approx((30 + 38) / 2)
+    assert la["cumulative_total_gbp_per_seed"] == {"0": 30.0, "1": 38.0}
+    assert doc["ratios"]["la-dppo_over_admm"] == pytest.approx(34.0 / 10.0)
+    assert (out / "cumulative_revenue.png").stat().st_size > 1000
+    assert compare.main(["--evaluations", str(tmp_path / "none"), "--out", str(out)]) == 2

@@ -14,8 +14,10 @@ DSO's expected day cost over the scenarios with the groups' injections at their 
 statistical learning via ADMM", 2011, §3.1.1):
 
     X_g ← argmin f_g(X_g) + ρ/2 ‖X_g − Z_g + U_g‖²      (each group, in parallel)
-    Z   ← argmin g(Z) + ρ/2 ‖X − Z + U‖²                (the DSO)
-    U   ← U + X − Z
+    Z   ← argmin g(Z) + ρ/2 ‖X̂ − Z + U‖²                (the DSO)
+    U   ← U + X̂ − Z
+
+with X̂ = αX + (1 − α)Z_prev (over-relaxation, §3.4.3; α = 1 is plain ADMM).
 
 Each iteration every group sends X_g to the DSO and receives Z_g − U_g (2 messages per group;
 ρU_g is the price the DSO quotes per kW of the group per tick). Stopping: the primal residual
@@ -43,13 +45,16 @@ from .day_problem import EvBlock, EvDay, FeederBlock, GridDay, Schedule, solve
 class AdmmConfig:
     """ADMM's settings (kW, GBP)."""
 
-    rho: float = 3e-4  # initial ρ, GBP per kW² per tick (fewest iterations of 3e-4, 1e-3, 3e-3)
+    # initial ρ times the mean group's charger capacity c̄ (GBP per kW per tick): ρ = this / c̄,
+    # so that ρ·X, the price signal, is of the same size for any group size
+    rho_gbp_per_kw: float = 1e-3
     max_iterations: int = 200
     eps_abs_kw: float = 0.01  # primal absolute tolerance per coupling value
     eps_abs_gbp_per_kw: float = 1e-4  # dual absolute tolerance per coupling value
     eps_rel: float = 1e-3
     mu: float = 10.0  # residual balancing: change ρ when one residual is μ× the other
     tau: float = 2.0  # … by this factor
+    relaxation: float = 1.0  # α of over-relaxation (Boyd §3.4.3; 1: plain ADMM)
     solver_tol: float = 1e-7
 
 
@@ -163,7 +168,8 @@ def solve_admm(
     x = np.zeros((T, G, 2))
     z = np.zeros((T, G, 2))
     u = np.zeros((T, G, 2))
-    rho = cfg.rho
+    capacity_kw = np.mean([float(ev.limits.p_max_kw[idx].sum()) for idx in groups])
+    rho = cfg.rho_gbp_per_kw / capacity_kw
     n_coupled = x.size
     for k in range(1, cfg.max_iterations + 1):
         secs = []
@@ -171,8 +177,9 @@ def solve_admm(
             x[:, g], s = m.update(rho, z[:, g] - u[:, g], cfg.solver_tol)
             secs.append(s)
         z_prev = z
-        z, s_dso = dso.update(rho, x + u, cfg.solver_tol)
-        u = u + x - z
+        x_hat = cfg.relaxation * x + (1.0 - cfg.relaxation) * z_prev
+        z, s_dso = dso.update(rho, x_hat + u, cfg.solver_tol)
+        u = u + x_hat - z
         out.wall_s += sum(secs) + s_dso
         out.parallel_wall_s += max(secs) + s_dso
         out.messages += 2 * G

@@ -3,8 +3,8 @@
 ADMM distributed control plans the test day ahead without knowing its demand or PV (the paper's
 ref. wang2021three handles them "via scenario generation and reduction"). Here:
 
-* **Generation**: every training day of the neighbouring months of the test month (January and
-  November for December: the same season, never a December day) with the test day's day type
+* **Generation**: every training day of the months either side of the day's (January and
+  November for a December day: the same season, never a December day) with the day's type
   (weekday or weekend) is a candidate, equally likely; its SimBench demand of every bus and its
   PV availability of every unit are one scenario (``dso_node.profiles.day_profiles``).
 * **Reduction**: fast forward selection (Heitsch & Römisch, "Scenario reduction algorithms in
@@ -16,7 +16,6 @@ ref. wang2021three handles them "via scenario generation and reduction"). Here:
 from __future__ import annotations
 
 import datetime as dt
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -25,20 +24,18 @@ from dso_node.profiles import day_profiles, split_of
 
 from .day_problem import GridCase
 
-NEIGHBOUR_MONTHS = {12: (1, 11)}  # test month → training months of the same season
-
 
 def candidate_days(day: dt.date) -> list[dt.date]:
-    """Training days of the neighbouring months with ``day``'s day type (weekday/weekend)."""
-    months = NEIGHBOUR_MONTHS.get(day.month)
-    if months is None:
-        raise ValueError(f"{day} is not a test day: scenarios are drawn for December days only")
+    """Training days of the months either side of ``day``'s with its day type (weekday or
+    weekend), never ``day`` itself nor a December (test) day: for a December day January and
+    November; for a training day (ADMM's settings are chosen on those) its neighbours."""
+    months = {(day.month - 2) % 12 + 1, day.month % 12 + 1} - {12}
     weekend = day.weekday() >= 5
     out = []
-    for m in months:
+    for m in sorted(months):
         d = dt.date(day.year, m, 1)
         while d.month == m:
-            if (d.weekday() >= 5) == weekend and split_of(d) == "train":
+            if (d.weekday() >= 5) == weekend and split_of(d) == "train" and d != day:
                 out.append(d)
             d += dt.timedelta(days=1)
     return out
@@ -102,9 +99,3 @@ def reduced_cases(dso: DsoDay, day: dt.date, k: int) -> tuple[GridCase, ...]:
         )
         for i, pr in zip(idx, prob, strict=True)
     )
-
-
-def check_days(days: Sequence[dt.date]) -> None:
-    """Raise on a day no scenarios can be drawn for."""
-    for d in days:
-        candidate_days(d)
