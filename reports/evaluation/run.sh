@@ -14,3 +14,7 @@ OUT=reports/evaluation
 ./scripts/evaluate --policy admm --days december --out "$OUT/admm" --resume --no-progress
 python -m lapg_trainer.compare --learning reports/learning/december \
   --evaluations "$OUT/oracle-and-rules" "$OUT/admm" --out "$OUT"
+for policy in policies/la-dppo-ieee33-120ev-seed0.pt oracle; do
+  python -m lapg_trainer.day_figures --policy "$policy" --day 2016-12-07 \
+    --out "$OUT/day-2016-12-07-$(basename "$policy" .pt)"
+done

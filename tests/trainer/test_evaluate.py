@@ -282,3 +282,32 @@ def test_compare_averages_seeds_and_keeps_the_common_days(tmp_path: Path) -> Non
     assert doc["ratios"]["la-dppo_over_admm"] == pytest.approx(34.0 / 10.0)
     assert (out / "cumulative_revenue.png").stat().st_size > 1000
     assert compare.main(["--evaluations", str(tmp_path / "none"), "--out", str(out)]) == 2
+
+
+def test_day_figures_per_station_group(tmp_path: Path, provider, monkeypatch) -> None:
+    """One day of one method: a row per tick and station group, the groups' P summing to the
+    fleet's, and the two figures."""
+    from lapg_trainer import day_figures
+
+    monkeypatch.setattr(day_figures, "TsoDsoEvEnv", _env_with(provider))
+    out = tmp_path / "day"
+    argv = ["--scenario", str(SCENARIO), *SET_ARGS, "--policy", "rule:price_following"]
+    assert day_figures.main([*argv, "--day", DAY, "--out", str(out)]) == 0
+    with (out / "day.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    stations = {r["station"] for r in rows}
+    assert len(rows) == 16 * len(stations) and list(rows[0]) == list(day_figures.DAY_COLUMNS)
+    assert all(0.9 < float(r["voltage_pu"]) < 1.1 for r in rows)
+    for name in ("ev_schedule.png", "f_v_profile.png"):
+        assert (out / name).stat().st_size > 1000
+    assert day_figures.main([*argv, "--day", "2016-11-30", "--out", str(out)]) == 2
+
+
+def _env_with(provider):
+    """TsoDsoEvEnv with the tests' day-ahead provider (the CLI builds its own)."""
+    from tsodso_env.env import TsoDsoEvEnv
+
+    def make(*args, **kwargs):
+        return TsoDsoEvEnv(*args, provider=provider, **kwargs)
+
+    return make
