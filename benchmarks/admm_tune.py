@@ -52,7 +52,7 @@ def main() -> int:
     ev = ev_day_of(core)
     grid = grid_day_of(core, reduced_cases(core.dso, day, args.scenarios))
     central = solve_centralised(ev, grid)
-    groups = station_groups(ev, core.fleet.station_index)
+    groups = station_groups(core.fleet.station_index)
     for rho in args.rho:
         for alpha in args.relaxation:
             res = solve_admm(

@@ -92,14 +92,14 @@ def test_admm_converges_to_the_centralised_optimum(core_96) -> None:
     ev = ev_day_of(core)
     grid = grid_day_of(core, reduced_cases(core.dso, DAY, 2))
     central = solve_centralised(ev, grid)
-    res = solve_admm(ev, grid, station_groups(ev, core.fleet.station_index), AdmmConfig())
+    res = solve_admm(ev, grid, station_groups(core.fleet.station_index), AdmmConfig())
     assert res.converged and res.iterations < AdmmConfig().max_iterations
     assert res.welfare_gbp == pytest.approx(central.welfare_gbp, rel=1e-3)
     r = np.array(res.primal_residual_kw)
     assert (
         r[-1] < 0.01 * r[0] and res.dual_residual_gbp_per_kw[-1] < res.dual_residual_gbp_per_kw[0]
     )
-    g = len(station_groups(ev, core.fleet.station_index))
+    g = len(station_groups(core.fleet.station_index))
     assert res.messages == 2 * g * res.iterations
     np.testing.assert_allclose(res.schedule.fr_kw.sum(), central.schedule.fr_kw.sum(), rtol=1e-2)
 

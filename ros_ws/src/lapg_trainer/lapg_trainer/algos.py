@@ -62,7 +62,11 @@ training days (never December):
     ||Δθ|| ≤ 100·α (binding on almost every LA-DPPO iteration; KL 10.9 by iteration 271). A
     first clip of actor and critic at 5 passed iteration 245, one seed, and proves nothing.
 
-  The defaults stay those of the committed results until a remedy is shown on several seeds.
+  Our reading: with every agent forced to upload every S + 1 = 3 iterations, ∇^k sums
+  gradients taken at θ^k, θ^{k−1} and θ^{k−2}, a moving average over three iterations on top
+  of Adam's own momentum. Averaging lowers the gradient's variance but not its mean, so Adam's
+  m/√v, and with it the step, grows (DPPO's fresh, noisy sum keeps m/√v small). The defaults
+  stay those of the committed results until a remedy is shown on several seeds.
 * D = 10, ξ = 0.1 (ξ·D = 1: the first term of eq. condition is about the squared norm of the
   recent aggregate per agent), σ² estimated per iteration (``lapg``), S = 2 (no memory older
   than two iterations enters the aggregate). Measured on 4 training days with 12 EVs: 6σ² is

@@ -103,7 +103,6 @@ NO_PLAN = {
     "plan_dual_residual_gbp_per_kw": 0.0,
     "plan_messages": 0,
 }
-MODEL_BASED = ("oracle", "admm")
 FREQ_COLUMNS = (
     "method",
     "day",
@@ -159,6 +158,7 @@ def _following(name: str, plan_day: Callable[[VectorEnvCore], tuple[Schedule, di
     state: dict[str, Any] = {}
 
     def begin_day(core: VectorEnvCore) -> None:
+        state["core"] = core
         state["schedule"], info = plan_day(core)
         method.plan = {**NO_PLAN, **info}
 
@@ -168,11 +168,7 @@ def _following(name: str, plan_day: Callable[[VectorEnvCore], tuple[Schedule, di
         fr_sched = np.asarray(core.schedule.fr_scheduled_kw[t], dtype=float)
         return follow_actions(s.p_kw[t], s.q_kvar[t], s.fr_kw[t], fr_sched, core.fleet.limits)
 
-    def begin(core: VectorEnvCore) -> None:
-        state["core"] = core
-        begin_day(core)
-
-    method = Method(name, act, begin)
+    method = Method(name, act, begin_day)
     return method
 
 
@@ -185,7 +181,7 @@ def _plan_admm(core: VectorEnvCore, config: AdmmConfig, n_scenarios: int) -> tup
     assert core.dso is not None and core.day is not None
     ev = ev_day_of(core)
     grid = grid_day_of(core, reduced_cases(core.dso, core.day, n_scenarios))
-    res = solve_admm(ev, grid, station_groups(ev, core.fleet.station_index), config)
+    res = solve_admm(ev, grid, station_groups(core.fleet.station_index), config)
     return res.schedule, {
         "plan_s": res.wall_s,
         "plan_parallel_s": res.parallel_wall_s,

@@ -138,7 +138,7 @@ class _Dso:
         return np.stack([self.z_p.value, self.z_q.value], axis=2), secs
 
 
-def station_groups(ev: EvDay, station_index: np.ndarray) -> list[np.ndarray]:
+def station_groups(station_index: np.ndarray) -> list[np.ndarray]:
     """EV indices per station group that has EVs, in station order."""
     return [np.flatnonzero(station_index == s) for s in np.unique(station_index)]
 
