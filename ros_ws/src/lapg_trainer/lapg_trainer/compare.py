@@ -124,7 +124,8 @@ def ratios(summary: dict[str, Any]) -> dict[str, float]:
 
 
 def plot(methods: dict[str, dict[str, Any]], days: list[str], path: Path) -> None:
-    """Cumulative revenue per method; learned methods as the seeds' mean with their range."""
+    """Cumulative revenue per method; learned methods as the seeds' mean with their range (a
+    method that ends below zero is named in the legend only)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -132,13 +133,22 @@ def plot(methods: dict[str, dict[str, Any]], days: list[str], path: Path) -> Non
 
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     x = np.arange(1, len(days) + 1)
+    styles = {"oracle": dict(color="black", ls="--"), "admm": dict(color="grey", ls=":")}
+    shown: list[float] = []
     for name, m in methods.items():
         curves = np.array(
             [np.cumsum([rows[d]["total_gbp"] for d in days]) for rows in m["seeds"].values()]
         )
-        (line,) = ax.plot(x, curves.mean(0), label=name)
+        mean = curves.mean(0)
+        if mean[-1] < 0:  # a losing rule would squash every other curve: named, not drawn
+            ax.plot([], [], label=f"{name} ({mean[-1]:,.0f} GBP, off the scale)", color="C5")
+            continue
+        shown += [float(curves.min()), float(curves.max())]
+        (line,) = ax.plot(x, mean, label=name, **styles.get(name, {}))
         if curves.shape[0] > 1:
             ax.fill_between(x, curves.min(0), curves.max(0), color=line.get_color(), alpha=0.2)
+    if shown:
+        ax.set_ylim(min(0.0, min(shown)), 1.05 * max(shown))
     ax.set_xlabel("December test day")
     ax.set_ylabel("cumulative revenue (GBP, all EVs)")
     ax.grid(alpha=0.3)
