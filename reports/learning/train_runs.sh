@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
 # The nine training runs behind reports/learning/ (3 algorithms x seeds 0, 1, 2, the same
 # iteration count), two at a time on this 2-core machine, then the report:
-#   reports/learning/train_runs.sh [ITERATIONS] [RUNS_DIR]
-# A run already finished in RUNS_DIR is kept; one cut off is resumed from its checkpoint.
+#   reports/learning/train_runs.sh [ITERATIONS] [RUNS_DIR] [REPORT_DIR] [KEY=VALUE ...]
+# KEY=VALUE are scenario overrides for every run (e.g. train.min_std=0.05). A run already
+# finished in RUNS_DIR is kept; one cut off is resumed from its checkpoint.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 ITER=${1:-800}
 RUNS=${2:-$ROOT/runs/learning-$ITER}
+REPORT=${3:-reports/learning}
+SETS=""
+for kv in "${@:4}"; do SETS="$SETS --set $kv"; done
 mkdir -p "$RUNS"
 cd "$ROOT"
 jobs=()
@@ -23,12 +27,12 @@ one() {
     ./scripts/train --resume "$dir" --no-progress
   else
     ./scripts/train --scenario config/scenarios/ieee33_train.yaml --algo "$algo" \
-      --episodes "$ITER" --seed "$seed" --warm-only --out-dir "$RUNS" --no-progress
+      --episodes "$ITER" --seed "$seed" --warm-only --out-dir "$RUNS" --no-progress $SETS
   fi
 }
 export -f one
-export RUNS ITER
+export RUNS ITER SETS
 ./scripts/bootstrap >&2
 printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c 'one $0 $1 > "$RUNS/log-$0-$1.txt" 2>&1'
 source scripts/env.sh
-python -m lapg_trainer.report --runs "$RUNS" --out reports/learning --evaluate --no-progress
+python -m lapg_trainer.report --runs "$RUNS" --out "$REPORT" --evaluate --no-progress

@@ -280,3 +280,22 @@ def test_flat_parameters_follow_the_wire_order_and_round_trip() -> None:
     assert all(tuple(back[n].shape) == shape for n, shape in layout)
     with pytest.raises(ValueError, match="different shapes"):
         unflatten_parameters(flat[:-1], layout)
+
+
+def test_the_std_floor_is_part_of_the_policy_file(tmp_path) -> None:
+    """A policy built with σ_min = 0.05 keeps every std ≥ 0.05 and loads with that floor; a file
+    written before the floor was recorded (the shipped policy) loads with 1e-3."""
+    from pathlib import Path
+
+    pol = ActorCritic(seed=2, min_std=0.05)
+    with torch.no_grad():
+        pol.std_head.bias.fill_(-50.0)  # Softplus → 0: the floor is all that is left
+    obs = torch.zeros(4, len(OBS_LAYOUT))
+    assert torch.allclose(pol.actor(obs)[1], torch.full((4, 3), 0.05))
+    back = load_policy(save_policy(tmp_path / "floor.pt", pol, META))
+    assert back.min_std == 0.05 and torch.allclose(back.actor(obs)[1], pol.actor(obs)[1])
+    shipped = Path(__file__).resolve().parents[2] / "policies/la-dppo-ieee33-120ev-seed0.pt"
+    assert "min_std" not in torch.load(shipped, weights_only=True)["metadata"]
+    assert load_policy(shipped).min_std == 1e-3
+    with pytest.raises(ValueError, match="min_std"):
+        ActorCritic(min_std=0.0)

@@ -27,6 +27,7 @@ from tsodso_core.runfolder import atomic_write_bytes
 from .dispatch import ACTION_DIM
 from .network import (
     ACTION_LAYOUT,
+    MIN_STD,
     ActorCritic,
     identity_norm_buffers,
     normalise,
@@ -83,6 +84,7 @@ def save_policy(
         obs_dim=policy.obs_dim,
         act_dim=policy.act_dim,
         hidden_sizes=list(policy.hidden_sizes),
+        min_std=policy.min_std,
         obs_normalisation={
             "kind": "running_mean_var",
             "state_dict_keys": ["obs_norm.mean", "obs_norm.var", "obs_norm.count"],
@@ -148,6 +150,11 @@ def _read_blob(p: Path) -> Any:
         ) from None
 
 
+def _min_std(meta: Mapping[str, Any]) -> float:
+    """The std floor a file's networks were trained with (files before it was recorded: 1e-3)."""
+    return float(meta.get("min_std", MIN_STD))
+
+
 def _policy_from_blob(
     p: Path,
     blob: Any,
@@ -188,7 +195,7 @@ def _policy_from_blob(
             f"{p} has {meta['act_dim']} action dims, expected {expected_act_dim} (a_fr, a_p, a_q)"
         )
     try:
-        policy = ActorCritic(layout, tuple(meta["hidden_sizes"]))
+        policy = ActorCritic(layout, tuple(meta["hidden_sizes"]), min_std=_min_std(meta))
     except (TypeError, ValueError) as exc:
         raise PolicyFileError(f"{p}: metadata describes no valid network ({exc})") from exc
     _check_tensors(p, state, policy.state_dict())
@@ -241,7 +248,7 @@ class PolicySet:
         state: Mapping[str, torch.Tensor],
         metadata: Mapping[str, Any],
     ) -> None:
-        self.model = ActorCritic(obs_layout, hidden_sizes)
+        self.model = ActorCritic(obs_layout, hidden_sizes, min_std=_min_std(metadata))
         self.obs_layout, self.obs_dim = self.model.obs_layout, self.model.obs_dim
         self.agent_ids = tuple(agent_ids)
         self.params = {k: state[k] for k, _ in self.model.named_parameters()}
@@ -287,6 +294,7 @@ def save_policy_set(
     obs_layout: Sequence[str],
     hidden_sizes: Sequence[int],
     metadata: Mapping[str, Any],
+    min_std: float = MIN_STD,
 ) -> Path:
     """Write one actor-critic per agent: every ``ActorCritic.state_dict()`` tensor with a leading
     agent axis (``agent_ids`` order), with the provenance of ``save_policy``; atomically."""
@@ -303,6 +311,7 @@ def save_policy_set(
         obs_dim=len(obs_layout),
         act_dim=ACTION_DIM,
         hidden_sizes=[int(h) for h in hidden_sizes],
+        min_std=float(min_std),
         n_agents=len(ids),
         action_mapping="u clipped to [-1,1]; a_fr=(u0+1)/2, a_p=u1, a_q=u2",
         created_utc=meta.get("created_utc")

@@ -1,7 +1,8 @@
 """The shared EV policy network: a Gaussian actor-critic MLP (paper Sec. V.A.3).
 
 The actor outputs a Gaussian in raw space u ∈ R³ with mean Tanh(·) ∈ (−1, 1) and std
-Softplus(·) + 1e-3. Env actions are u clipped to [−1, 1], then a_fr = (u_fr + 1)/2 ∈ [0, 1];
+Softplus(·) + σ_min (``min_std``, 1e-3 unless the policy was built with another floor; a policy
+file records its own). Env actions are u clipped to [−1, 1], then a_fr = (u_fr + 1)/2 ∈ [0, 1];
 a_p, a_q = u_p, u_q. Clipping (not a tanh squash of the sample) keeps the Gaussian log-prob of u
 exact for PPO; the ratio is computed on u. Observations are normalised by running moments kept
 in the state_dict (``RunningNorm``).
@@ -168,10 +169,14 @@ class ActorCritic(nn.Module):
         obs_layout: Sequence[str] = OBS_LAYOUT,
         hidden_sizes: Sequence[int] = HIDDEN_SIZES,
         seed: int = 0,
+        min_std: float = MIN_STD,
     ) -> None:
         super().__init__()
         self.obs_layout = tuple(obs_layout)
         self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
+        self.min_std = float(min_std)
+        if not 0.0 < self.min_std < INIT_STD:
+            raise ValueError(f"min_std must be in (0, {INIT_STD}) (the initial std), got {min_std}")
         if not self.obs_layout or len(set(self.obs_layout)) != len(self.obs_layout):
             raise ValueError("obs_layout must be a non-empty list of distinct feature names")
         if not self.hidden_sizes or min(self.hidden_sizes) < 1:
@@ -196,12 +201,14 @@ class ActorCritic(nn.Module):
         for head, gain in ((self.mean_head, 0.01), (self.std_head, 0.01), (self.critic[1], 1.0)):
             nn.init.orthogonal_(head.weight, gain=gain, generator=g)
             nn.init.zeros_(head.bias)
-        self.std_head.bias.fill_(math.log(math.expm1(INIT_STD - MIN_STD)))  # softplus⁻¹
+        self.std_head.bias.fill_(math.log(math.expm1(INIT_STD - self.min_std)))  # softplus⁻¹
 
     def actor(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mean, std) of the Gaussian policy for raw (unnormalised) observations."""
         h = self.actor_body(self.obs_norm(obs))
-        return torch.tanh(self.mean_head(h)), nn.functional.softplus(self.std_head(h)) + MIN_STD
+        return torch.tanh(self.mean_head(h)), nn.functional.softplus(
+            self.std_head(h)
+        ) + self.min_std
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """Critic V(o), shape (n,)."""

@@ -65,8 +65,15 @@ training days (never December):
   Our reading: with every agent forced to upload every S + 1 = 3 iterations, ∇^k sums
   gradients taken at θ^k, θ^{k−1} and θ^{k−2}, a moving average over three iterations on top
   of Adam's own momentum. Averaging lowers the gradient's variance but not its mean, so Adam's
-  m/√v, and with it the step, grows (DPPO's fresh, noisy sum keeps m/√v small). The defaults
-  stay those of the committed results until a remedy is shown on several seeds.
+  m/√v, and with it the step, grows (DPPO's fresh, noisy sum keeps m/√v small). What made
+  the steps harmful is how sharp the policy had become: with the std floor σ_min raised from
+  1e-3 to 0.05 (``train.min_std``, recorded in every policy file) the same seed ran 300
+  iterations with steps as large (up to ~195·α) but approximate KL ≤ 0.11, entropy ~0.1–0.5
+  nats instead of −3.5, and a mean training reward of 253–256 GBP over iterations 101–300
+  (the collapsed run: 261 then 36; DPPO: 265 then 275). One seed again: the defaults stay those
+  of the committed results until the nine runs are repeated with the floor
+  (``reports/learning/train_runs.sh 800 runs/learning-800-std05 reports/learning-std05
+  train.min_std=0.05``).
 * D = 10, ξ = 0.1 (ξ·D = 1: the first term of eq. condition is about the squared norm of the
   recent aggregate per agent), σ² estimated per iteration (``lapg``), S = 2 (no memory older
   than two iterations enters the aggregate). Measured on 4 training days with 12 EVs: 6σ² is
@@ -227,7 +234,7 @@ class SharedLearner:
         self.cfg = cfg
         self.agent_ids = tuple(agent_ids)
         self.n = len(self.agent_ids)
-        self.policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=cfg.seed)
+        self.policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=cfg.seed, min_std=cfg.min_std)
         self.layout = FlatLayout.of(self.policy)
         self.params = dict(self.policy.named_parameters())
         lapg_cfg = cfg.lapg()
@@ -378,7 +385,9 @@ class IndependentLearner:
         self.agent_ids = tuple(agent_ids)
         self.n = len(self.agent_ids)
         models = [
-            ActorCritic(obs_layout, cfg.hidden_sizes, seed=agent_seed(cfg.seed, i))
+            ActorCritic(
+                obs_layout, cfg.hidden_sizes, seed=agent_seed(cfg.seed, i), min_std=cfg.min_std
+            )
             for i in range(self.n)
         ]
         self.model = models[0]  # the architecture for functional calls (weights unused)
@@ -486,7 +495,9 @@ class IndependentLearner:
 
     def policy_of(self, i: int) -> ActorCritic:
         """Agent i's own policy as an ``ActorCritic`` (for evaluation or ``save_policy``)."""
-        pol = ActorCritic(self.model.obs_layout, self.model.hidden_sizes)
+        pol = ActorCritic(
+            self.model.obs_layout, self.model.hidden_sizes, min_std=self.model.min_std
+        )
         with torch.no_grad():
             for name, p in pol.named_parameters():
                 p.copy_(self.params[name][i])

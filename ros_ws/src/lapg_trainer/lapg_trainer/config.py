@@ -24,6 +24,7 @@ class TrainConfig:
     seed: int = 0
     days: tuple[str, ...] = ()
     hidden_sizes: tuple[int, ...] = (400, 300)
+    min_std: float = 1e-3
     actor_lr: float = 1e-3
     critic_lr: float = 1e-4
     adam_eps: float = 1e-5

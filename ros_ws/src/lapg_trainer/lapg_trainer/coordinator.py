@@ -62,7 +62,7 @@ class Coordinator:
         self.agent_ids = tuple(agent_ids)
         self.index = {a: i for i, a in enumerate(self.agent_ids)}
         self.days = list(days)
-        self.policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=cfg.seed)
+        self.policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=cfg.seed, min_std=cfg.min_std)
         self.params = dict(self.policy.named_parameters())
         self.layout = FlatLayout.of(self.policy)
         self.server = LapgServer(

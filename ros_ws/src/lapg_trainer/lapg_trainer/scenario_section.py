@@ -66,6 +66,13 @@ TRAIN_SECTION = section(
         default=[400, 300],
         items="train.hidden_sizes",
     ),
+    min_std=Field(
+        float,
+        "σ_min: floor of the policy's std, std = Softplus(·) + σ_min (raw action units)",
+        default=1e-3,
+        min=1e-6,
+        max=0.49,
+    ),
     actor_lr=Field(
         float, "Adam learning rate of the actor (paper: 1e-3)", default=1e-3, min=0.0, max=1.0
     ),

@@ -371,7 +371,15 @@ def _save_ppo(path: Path, learner: IndependentLearner, meta: dict[str, Any]) -> 
         "obs_norm.count": norm["count"],
     }
     model = learner.model
-    save_policy_set(path, learner.agent_ids, stacked, model.obs_layout, model.hidden_sizes, meta)
+    save_policy_set(
+        path,
+        learner.agent_ids,
+        stacked,
+        model.obs_layout,
+        model.hidden_sizes,
+        meta,
+        min_std=model.min_std,
+    )
 
 
 def _tb_scalars(row: dict[str, Any]) -> dict[str, float]:
