@@ -61,6 +61,7 @@ from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv, VectorEnvCore
 
+from .compare import plot as plot_methods
 from .rollout import ActFn, rollout
 
 # ADMM plans against this many reduced demand/PV scenarios (tsodso_baselines.scenarios)
@@ -350,22 +351,11 @@ def summarise(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def plot_cumulative(rows: Sequence[dict[str, Any]], path: Path) -> None:
     """Cumulative total revenue of each method over the days (the paper's Fig. reward c)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name in dict.fromkeys(r["method"] for r in rows):
-        mine = [r for r in rows if r["method"] == name]
-        ax.plot(range(1, len(mine) + 1), np.cumsum([r["total_gbp"] for r in mine]), label=name)
-    ax.set_xlabel("test day")
-    ax.set_ylabel("cumulative revenue (GBP, all EVs)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    methods: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        entry = methods.setdefault(r["method"], {"seeds": {"": {}}, "learned": False})
+        entry["seeds"][""][r["day"]] = r
+    plot_methods(methods, sorted({r["day"] for r in rows}), path)
 
 
 # ------------------------------------------------------------------------------- CLI
