@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.func import functional_call, vmap
 
 from tsodso_core.runfolder import atomic_write_bytes
 
@@ -29,7 +28,7 @@ from .network import (
     ACTION_LAYOUT,
     MIN_STD,
     ActorCritic,
-    identity_norm_buffers,
+    evaluate_stacked,
     normalise,
     raw_to_env_actions,
 )
@@ -253,8 +252,6 @@ class PolicySet:
         self.agent_ids = tuple(agent_ids)
         self.params = {k: state[k] for k, _ in self.model.named_parameters()}
         self.norm = {k: state[f"obs_norm.{k}"].to(torch.float64) for k in ("mean", "var", "count")}
-        # Inside the functional call the network's own norm is the identity (count 0).
-        self.buffers = identity_norm_buffers(self.model)
         self.metadata = dict(metadata)
 
     def _normalised(self, o: torch.Tensor) -> torch.Tensor:
@@ -273,10 +270,7 @@ class PolicySet:
                 f"this policy set acts for {len(self.agent_ids)} EVs, got {o.shape[0]} observations"
             )
 
-        def one(p: Mapping[str, torch.Tensor], x: torch.Tensor) -> tuple[torch.Tensor, ...]:
-            return functional_call(self.model, (p, self.buffers), (x[None],))
-
-        mean, std, _ = vmap(one)(self.params, self._normalised(o))
+        mean, std, _ = evaluate_stacked(self.model, self.params, self._normalised(o)[:, None, :])
         mean, std = mean[:, 0], std[:, 0]
         if deterministic:
             u = mean

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 import torch
 from torch import nn
+from torch.func import functional_call, vmap
 
 from .dispatch import ACTION_DIM, ACTION_HIGH, ACTION_LOW
 from .observation import OBS_LAYOUT, check_obs
@@ -119,6 +120,19 @@ def normalise(
     z = z.clamp(-clip, clip).to(obs.dtype)
     fresh = (count == 0)[:, None, None]
     return torch.where(fresh, obs, z)
+
+
+def evaluate_stacked(
+    model: ActorCritic, params: Mapping[str, torch.Tensor], obs: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(mean, std, value) of stacked per-agent networks (``params``: (n, *shape) tensors, the
+    architecture of ``model``) on pre-normalised obs (n, m, d), in one vmapped call."""
+    buffers = identity_norm_buffers(model)
+
+    def one(p: Mapping[str, torch.Tensor], o: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return functional_call(model, (p, buffers), (o,))
+
+    return vmap(one)(params, obs)
 
 
 def _mlp(sizes: Sequence[int]) -> nn.Sequential:

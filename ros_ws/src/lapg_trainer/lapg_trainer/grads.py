@@ -27,8 +27,9 @@ import torch
 from torch.func import functional_call, grad, vmap
 
 from ev_agents.checkpoint import parameter_layout
-from ev_agents.network import (  # noqa: F401  (normalise: algos imports it from here)
+from ev_agents.network import (  # noqa: F401  (evaluate_stacked, normalise: algos imports them)
     ActorCritic,
+    evaluate_stacked,
     identity_norm_buffers,
     normalise,
 )
@@ -229,15 +230,3 @@ def flat_agent_gradients(
     """(actor (n, P_actor), critic (n, P_critic)) flat float32 gradients in wire order."""
     flat = layout.flatten(g.grads, batch_dims=1).to(torch.float32)
     return flat[:, : layout.n_actor], flat[:, layout.n_actor :]
-
-
-def evaluate_stacked(
-    model: ActorCritic, params: Mapping[str, torch.Tensor], obs: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(mean, std, value) of stacked per-agent policies on pre-normalised obs (n, m, d)."""
-    buffers = identity_norm_buffers(model)
-
-    def one(p: Mapping[str, torch.Tensor], o: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        return functional_call(model, (p, buffers), (o,))
-
-    return vmap(one)(params, obs)
