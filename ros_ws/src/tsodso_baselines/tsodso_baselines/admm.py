@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import cvxpy as cp
 import numpy as np
 
-from .day_problem import EvBlock, EvDay, FeederBlock, GridDay, Schedule, solve
+from .day_problem import EvBlock, EvDay, FeederBlock, GridDay, Schedule, incidence, solve
 
 
 @dataclass(frozen=True)
@@ -110,8 +110,7 @@ class _Dso:
     def __init__(self, grid: GridDay, buses: np.ndarray, n_ticks: int) -> None:
         G = len(buses)
         n_bus = grid.model.feeder.n_bus
-        c = np.zeros((G, n_bus))
-        c[np.arange(G), buses] = 1.0
+        c = incidence(buses, n_bus).T  # (G, n_bus): group g sits at bus buses[g]
         self.z_p, self.z_q = cp.Variable((n_ticks, G)), cp.Variable((n_ticks, G))
         feeders = [
             FeederBlock(grid.model, grid.price_gbp_per_kwh, case, self.z_p @ c, self.z_q @ c)

@@ -196,8 +196,7 @@ class EvBlock:
 
     def bus_injections(self, n_bus: int) -> tuple[Any, Any]:
         """(P per bus (T, n_bus) kW charging, Q per bus kvar injected) as expressions."""
-        c = np.zeros((self.ev.n, n_bus))
-        c[np.arange(self.ev.n), self.ev.bus_index] = 1.0
+        c = incidence(self.ev.bus_index, n_bus).T
         return self.p_kw @ c, self.q @ c
 
     def station_injections(self, groups: Sequence[np.ndarray]) -> tuple[Any, Any]:
@@ -252,12 +251,12 @@ class FeederBlock:
         sb = f.base_kva
         r, x = f.r_pu, f.x_pu
         fr, to = f.branch_from, f.branch_to
-        a_out = _incidence(fr, n)  # (n, m): 1 where the branch leaves the bus
-        a_in = _incidence(to, n)
+        a_out = incidence(fr, n)  # (n, m): 1 where the branch leaves the bus
+        a_in = incidence(to, n)
         root = np.zeros(n)
         root[f.root] = 1.0
-        c_dg = _incidence(model.dg_bus_idx, n) if g else np.zeros((n, 0))
-        c_pv = _incidence(model.pv_bus_idx, n) if k else np.zeros((n, 0))
+        c_dg = incidence(model.dg_bus_idx, n) if g else np.zeros((n, 0))
+        c_pv = incidence(model.pv_bus_idx, n) if k else np.zeros((n, 0))
         self.pg, self.qg = cp.Variable(T), cp.Variable(T)
         P, Q = cp.Variable((T, m)), cp.Variable((T, m))
         ell = cp.Variable((T, m), nonneg=True)
@@ -357,7 +356,7 @@ class FeederBlock:
         return -self.pbal.dual_value / scale, -self.qbal.dual_value / scale
 
 
-def _incidence(bus_of: np.ndarray, n_bus: int) -> np.ndarray:
+def incidence(bus_of: np.ndarray, n_bus: int) -> np.ndarray:
     """(n_bus, len(bus_of)) 0/1 matrix with a 1 at (bus_of[j], j)."""
     c = np.zeros((n_bus, len(bus_of)))
     c[np.asarray(bus_of, dtype=int), np.arange(len(bus_of))] = 1.0

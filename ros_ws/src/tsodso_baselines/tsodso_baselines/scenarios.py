@@ -15,6 +15,7 @@ ref. wang2021three handles them "via scenario generation and reduction"). Here:
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 
 import numpy as np
@@ -90,12 +91,6 @@ def reduced_cases(dso: DsoDay, day: dt.date, k: int) -> tuple[GridCase, ...]:
     dist = np.linalg.norm(feats[:, None, :] - feats[None, :, :], axis=-1)
     idx, prob = fast_forward_selection(dist, np.full(len(days), 1.0 / len(days)), k)
     return tuple(
-        GridCase(
-            cases[i].load_p_kw,
-            cases[i].load_q_kvar,
-            cases[i].pv_avail_kw,
-            float(pr),
-            cases[i].label,
-        )
+        dataclasses.replace(cases[i], probability=float(pr))
         for i, pr in zip(idx, prob, strict=True)
     )
