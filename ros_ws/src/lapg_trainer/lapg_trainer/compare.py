@@ -37,21 +37,36 @@ SEED_DIR = re.compile(r"^(?P<algo>[a-z-]+)-seed(?P<seed>\d+)$")
 PAPER_RATIOS = {"la-dppo_over_admm": 1.246, "la-dppo_over_ppo": 1.318}
 
 
+INT_COLUMNS = (
+    "n_voltage_violations",
+    "n_periods_nadir_below_limit_delivered",
+    "plan_iterations",
+    "plan_messages",
+)
+
+
+def typed_row(row: dict[str, str]) -> dict[str, Any]:
+    """A row of evaluation.csv with its numbers and flags typed again."""
+    out: dict[str, Any] = {}
+    for k, v in row.items():
+        if k in ("method", "day"):
+            out[k] = v
+        elif k == "plan_converged":
+            out[k] = v == "True"
+        elif k in INT_COLUMNS:
+            out[k] = int(float(v))
+        else:
+            out[k] = float(v)
+    return out
+
+
 def read_rows(folder: Path) -> list[dict[str, Any]]:
-    """evaluation.csv of one ``scripts/evaluate`` folder, numbers as floats."""
+    """evaluation.csv of one ``scripts/evaluate`` folder, typed (:func:`typed_row`)."""
     path = folder / "evaluation.csv"
     if not path.is_file():
         raise FileNotFoundError(f"{path} is missing: run scripts/evaluate --out {folder} first")
     with path.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    out = []
-    for r in rows:
-        typed: dict[str, Any] = {"method": r["method"], "day": r["day"]}
-        for k, v in r.items():
-            if k not in typed:
-                typed[k] = v == "True" if v in ("True", "False") else float(v)
-        out.append(typed)
-    return out
+        return [typed_row(r) for r in csv.DictReader(fh)]
 
 
 def collect(learning: Path | None, evaluations: Sequence[Path]) -> dict[str, dict[str, Any]]:

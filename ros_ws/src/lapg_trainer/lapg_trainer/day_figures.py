@@ -27,7 +27,7 @@ from tsodso_core.clock import tick_time
 from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv, VectorEnvCore
 
-from .evaluate import EvaluationError, Method, frequency_rows, load_method, parse_eval_days
+from .evaluate import EvaluationError, Method, day_frequency, load_method, parse_eval_days
 
 DAY_COLUMNS = (
     "tick",
@@ -77,9 +77,7 @@ def station_day(core: VectorEnvCore, method: Method, day: Any) -> tuple[list[dic
                     "fr_scheduled_kw": float(np.sum(d["fr_scheduled_kw"][idx])),
                 }
             )
-    result = core.provider.result(core.fleet.forecast(core.fleet.day(day)), day, core.n_ticks)
-    freq = frequency_rows(result, np.stack(fr), core.fleet.config.cohort_size)
-    return rows, freq
+    return rows, day_frequency(core, day, fr)
 
 
 def plot(rows: list[dict], freq: list[dict], out: Path, title: str) -> None:

@@ -62,6 +62,7 @@ from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv, VectorEnvCore
 
 from .compare import plot as plot_methods
+from .compare import typed_row
 from .rollout import ActFn, rollout
 
 # ADMM plans against this many reduced demand/PV scenarios (tsodso_baselines.scenarios)
@@ -254,6 +255,14 @@ def frequency_rows(
     return rows
 
 
+def day_frequency(
+    core: VectorEnvCore, day: dt.date, fr_kw: Sequence[np.ndarray]
+) -> list[dict[str, Any]]:
+    """:func:`frequency_rows` of a day just run, with the EVs' delivered FR of every tick."""
+    result = core.provider.result(core.fleet.forecast(core.fleet.day(day)), day, core.n_ticks)
+    return frequency_rows(result, np.stack(fr_kw), core.fleet.config.cohort_size)
+
+
 def evaluate_day(
     core: VectorEnvCore, method: Method, day: dt.date
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -275,8 +284,7 @@ def evaluate_day(
         n_viol += int(info["grid"]["n_voltage_violations"])
         fr_kw.append(np.asarray(info["dispatch"]["fr_kw"], dtype=float))
     end = info["end_of_day"]
-    result = core.provider.result(core.fleet.forecast(core.fleet.day(day)), day, core.n_ticks)
-    freq = frequency_rows(result, np.stack(fr_kw), core.fleet.config.cohort_size)
+    freq = day_frequency(core, day, fr_kw)
     for r in freq:
         r.update(method=method.name, day=day.isoformat())
     below = [r for r in freq if r["nadir_delivered_hz"] < r["nadir_limit_hz"] - 1e-3]
@@ -448,7 +456,7 @@ def _resume(out: Path) -> list[dict[str, Any]]:
             raise EvaluationError(
                 f"{path} has other columns than this version writes: pass another --out"
             )
-        rows = [_typed(r) for r in reader]
+        rows = [typed_row(r) for r in reader]
     done = {(r["method"], r["day"]) for r in rows}
     freq_path = out / "frequency.csv"
     if freq_path.exists():
@@ -459,24 +467,6 @@ def _resume(out: Path) -> list[dict[str, Any]]:
             w.writeheader()
             w.writerows(keep)
     return rows
-
-
-def _typed(row: dict[str, str]) -> dict[str, Any]:
-    """A row of evaluation.csv with its numbers and flags typed again."""
-    out: dict[str, Any] = {}
-    for k, v in row.items():
-        if k in ("method", "day"):
-            out[k] = v
-        elif k == "plan_converged":
-            out[k] = v == "True"
-        elif k in ("n_voltage_violations", "n_periods_nadir_below_limit_delivered") or k in (
-            "plan_iterations",
-            "plan_messages",
-        ):
-            out[k] = int(float(v))
-        else:
-            out[k] = float(v)
-    return out
 
 
 def main(argv: Sequence[str] | None = None, provider: DayAheadProvider | None = None) -> int:
