@@ -73,28 +73,14 @@ def save_policy(
     normalisation and the creation time (UTC, ISO 8601; pass ``created_utc`` to pin it, e.g. for
     byte-identical re-exports) are added from the policy. Returns the path written.
     """
-    missing = [k for k in _REQUIRED_META if k not in metadata]
-    if missing:
-        raise ValueError(f"policy metadata lacks {missing} (provenance of the checkpoint)")
-    meta: dict[str, Any] = dict(metadata)
-    meta.update(
-        obs_layout=list(policy.obs_layout),
-        action_layout=list(ACTION_LAYOUT),
-        obs_dim=policy.obs_dim,
-        act_dim=policy.act_dim,
-        hidden_sizes=list(policy.hidden_sizes),
-        min_std=policy.min_std,
-        obs_normalisation={
-            "kind": "running_mean_var",
-            "state_dict_keys": ["obs_norm.mean", "obs_norm.var", "obs_norm.count"],
-            "clip": policy.obs_norm.clip,
-            "epsilon": policy.obs_norm.eps,
-            "count": float(policy.obs_norm.count),
-        },
-        action_mapping="u clipped to [-1,1]; a_fr=(u0+1)/2, a_p=u1, a_q=u2",
-        created_utc=meta.get("created_utc")
-        or dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-    )
+    meta = _network_meta(metadata, policy.obs_layout, policy.hidden_sizes, policy.min_std)
+    meta["obs_normalisation"] = {
+        "kind": "running_mean_var",
+        "state_dict_keys": ["obs_norm.mean", "obs_norm.var", "obs_norm.count"],
+        "clip": policy.obs_norm.clip,
+        "epsilon": policy.obs_norm.eps,
+        "count": float(policy.obs_norm.count),
+    }
     state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
     meta["state_dict_sha256"] = state_dict_sha256(state)
     return _write_blob(
@@ -106,6 +92,32 @@ def save_policy(
             "metadata": meta,
         },
     )
+
+
+def _network_meta(
+    metadata: Mapping[str, Any],
+    obs_layout: Sequence[str],
+    hidden_sizes: Sequence[int],
+    min_std: float,
+) -> dict[str, Any]:
+    """The caller's provenance (``scenario`` and ``training_command`` required) plus what both
+    formats record of the network: layouts, sizes, std floor, action mapping, creation time."""
+    missing = [k for k in _REQUIRED_META if k not in metadata]
+    if missing:
+        raise ValueError(f"policy metadata lacks {missing} (provenance of the checkpoint)")
+    meta: dict[str, Any] = dict(metadata)
+    meta.update(
+        obs_layout=list(obs_layout),
+        action_layout=list(ACTION_LAYOUT),
+        obs_dim=len(obs_layout),
+        act_dim=ACTION_DIM,
+        hidden_sizes=[int(h) for h in hidden_sizes],
+        min_std=float(min_std),
+        action_mapping="u clipped to [-1,1]; a_fr=(u0+1)/2, a_p=u1, a_q=u2",
+        created_utc=meta.get("created_utc")
+        or dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+    )
+    return meta
 
 
 def _write_blob(path: str | os.PathLike[str], blob: dict[str, Any]) -> Path:
@@ -292,26 +304,11 @@ def save_policy_set(
 ) -> Path:
     """Write one actor-critic per agent: every ``ActorCritic.state_dict()`` tensor with a leading
     agent axis (``agent_ids`` order), with the provenance of ``save_policy``; atomically."""
-    missing = [k for k in _REQUIRED_META if k not in metadata]
-    if missing:
-        raise ValueError(f"policy metadata lacks {missing} (provenance of the checkpoint)")
+    meta = _network_meta(metadata, obs_layout, hidden_sizes, min_std)
     ids = [str(a) for a in agent_ids]
     stacked = {k: v.detach().cpu().clone() for k, v in state.items()}
     _check_set_state(Path(path), stacked, len(ids), tuple(obs_layout), tuple(hidden_sizes))
-    meta: dict[str, Any] = dict(metadata)
-    meta.update(
-        obs_layout=list(obs_layout),
-        action_layout=list(ACTION_LAYOUT),
-        obs_dim=len(obs_layout),
-        act_dim=ACTION_DIM,
-        hidden_sizes=[int(h) for h in hidden_sizes],
-        min_std=float(min_std),
-        n_agents=len(ids),
-        action_mapping="u clipped to [-1,1]; a_fr=(u0+1)/2, a_p=u1, a_q=u2",
-        created_utc=meta.get("created_utc")
-        or dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        state_dict_sha256=state_dict_sha256(stacked),
-    )
+    meta.update(n_agents=len(ids), state_dict_sha256=state_dict_sha256(stacked))
     return _write_blob(
         path,
         {
