@@ -30,10 +30,6 @@ from dataclasses import dataclass, field
 PREFIX = "tsx"  # every namespace this module makes starts with it
 
 
-class NetnsUnavailable(RuntimeError):
-    """Not root, or ``ip netns`` does not work here: the caller skips with this reason."""
-
-
 def _ip(*args: str, ns: str | None = None, check: bool = True) -> subprocess.CompletedProcess:
     cmd = ["ip", *(["-n", ns] if ns else []), *args]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=20)
