@@ -40,7 +40,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "  scripts/launch.py                                  # the default scenario\n"
         "  scripts/launch.py config/scenarios/ieee69_test_day.yaml --ticks 8\n"
         "  scripts/launch.py --set day=2016-12-20 --set dso.feeder=ieee69 --dry-run\n"
-        "  scripts/launch.py --pacing realtime --rtf 300       # paced, for a live demo",
+        "  scripts/launch.py --pacing realtime --rtf 300       # paced, for a live demo\n"
+        "  scripts/launch.py --set run.external_hosts=[ev_host_office]   # office runs elsewhere\n"
+        "  scripts/launch.py --host ev_host_office   # ... and on that machine: the host alone",
     )
     parser.add_argument(
         "scenario",
@@ -66,6 +68,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--algo", choices=("la-dppo", "dppo"), help="train mode: = --set train.algo=..."
+    )
+    parser.add_argument(
+        "--host",
+        metavar="NAME",
+        help="start only this EV host of the scenario (on another machine of the DDS domain; "
+        "the DSO side lists it in run.external_hosts), with the same scenario and --set",
+    )
+    parser.add_argument(
+        "--run-dir",
+        metavar="DIR",
+        help="with --host: write ev.csv and the host's state into DIR (e.g. a folder shared "
+        "with the DSO side) instead of a new run folder",
     )
     parser.add_argument(
         "--dry-run",
@@ -144,10 +158,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     _import_path()
     from tsodso_bringup.plan import PlanError, check_plan, plan_nodes
+    from tsodso_core.discovery import discovery_env
     from tsodso_core.launcher import Supervisor
     from tsodso_core.runfolder import new_run_dir
     from tsodso_core.scenario import ScenarioError, dump_scenario, load_scenario
 
+    if args.run_dir and not args.host:
+        print("launch.py: error: --run-dir goes with --host NAME", file=sys.stderr)
+        return 2
     resume = Path(args.resume) if args.resume else None
     if resume is not None and (args.mode != "train" or not (resume / "config.yaml").is_file()):
         print(
@@ -169,23 +187,54 @@ def main(argv: list[str] | None = None) -> int:
     if args.dry_run:
         run_dir = out_dir / f"{scenario['name']}-<timestamp>"
         params_dir = Path(os.environ.get("TMPDIR", "/tmp")) / "tsodso-dry-run"
+    elif args.run_dir:
+        run_dir = Path(args.run_dir).resolve()
+        run_dir.mkdir(parents=True, exist_ok=True)
+        params_dir = run_dir / "params"
     else:
-        run_dir = resume.resolve() if resume is not None else new_run_dir(out_dir, scenario["name"])
+        name = f"{scenario['name']}-{args.host}" if args.host else scenario["name"]
+        run_dir = resume.resolve() if resume is not None else new_run_dir(out_dir, name)
         params_dir = run_dir / "params"
     config_path = run_dir / "config.yaml"
-    specs = plan_nodes(scenario, run_dir, config_path, args.mode)
-    supervisor = Supervisor(specs, params_dir, grace_sigint_s=args.grace_s)
+    try:
+        specs = plan_nodes(scenario, run_dir, config_path, args.mode, only_host=args.host)
+    except PlanError as exc:
+        print(f"launch.py: error: {exc}", file=sys.stderr)
+        return 2
+    env, notes = discovery_env(scenario["run"]["discovery"], os.environ)
+    supervisor = Supervisor(
+        specs, params_dir, env={**os.environ, **env}, grace_sigint_s=args.grace_s
+    )
     if args.dry_run:
+        for note in notes:
+            print(f"# discovery: {note}")
         for spec, cmd, params in supervisor.commands():
             print(f"# {spec.name} (required={spec.required}, ends_run={spec.ends_run})")
             print(shlex.join(cmd))
             print(params.read_text())
         return 0
-    config_path.write_text(dump_scenario(scenario))
-    return supervise(supervisor, run_dir, scenario, args.verbose, args.mode)
+    text = dump_scenario(scenario)
+    if args.host and config_path.is_file() and config_path.read_text() != text:
+        print(
+            f"launch.py: error: {config_path} holds another resolved scenario: give --host the "
+            "scenario and --set overrides the DSO side was started with",
+            file=sys.stderr,
+        )
+        return 2
+    config_path.write_text(text)
+    for note in notes:
+        print(f"launch.py: discovery: {note}", flush=True)
+    return supervise(supervisor, run_dir, scenario, args.verbose, args.mode, args.host)
 
 
-def supervise(supervisor, run_dir: Path, scenario: dict, verbose: bool, mode: str = "run") -> int:
+def supervise(
+    supervisor,
+    run_dir: Path,
+    scenario: dict,
+    verbose: bool,
+    mode: str = "run",
+    host: str | None = None,
+) -> int:
     from tqdm import tqdm
 
     train = mode == "train"
@@ -221,7 +270,7 @@ def supervise(supervisor, run_dir: Path, scenario: dict, verbose: bool, mode: st
             print(f"  [{outcome.failed_node}] {line}", file=sys.stderr)
     elif outcome.exit_code != 0:
         print(f"launch.py: {outcome.message}; every node was shut down", file=sys.stderr)
-    if not outcome.failed_node and not train:
+    if not outcome.failed_node and not train and host is None:  # the DSO side reports
         finalize(run_dir, scenario)
         print_summary(run_dir)
     print(run_dir)

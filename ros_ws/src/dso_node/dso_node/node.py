@@ -28,9 +28,10 @@ from dso_node.day import (
     substation_prices,
     tso_price_gbp_per_kwh,
 )
+from dso_node.dispatch_gate import SECOND_DISPATCH, DispatchGate, parse_host_groups
 from dso_node.distflow import TickResult
 from tsodso_core.clock import TICK_S, tick_time
-from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters
+from tsodso_core.ros import QOS_LATCHED, QOS_SETTLED, QOS_STREAM, declare_parameters
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState, PolicyParameters
@@ -69,6 +70,12 @@ PARAMETERS = {
         ParameterType.PARAMETER_STRING,
         "",
         "comma-separated EV host names whose dispatch each tick waits for",
+    ),
+    "host_groups": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "JSON {host: {ev_id: IEEE bus}}: the EVs each expected host may dispatch (a host "
+        "without an entry has its EV ids unchecked); written by scripts/launch.py",
     ),
     "host_wait_s": (
         ParameterType.PARAMETER_DOUBLE,
@@ -122,10 +129,14 @@ class DsoNode(Node):
         self.prices = substation_prices(self.scenario, self.model.n_ticks)
         self.hosts = [h.strip() for h in p["expected_hosts"].split(",") if h.strip()]
         self.dispatch: dict[int, dict[str, EvDispatch]] = {}
+        self.gate = DispatchGate(
+            self.hosts, parse_host_groups(p["host_groups"]), self.model.feeder.bus_numbers
+        )
+        self.tick_now = 0  # the tick being collected; dispatches of earlier ticks are stale
         self.schedule: DayAheadSchedule | None = None
 
         self.clock_pub = self.create_publisher(Clock, "/clock", QOS_STREAM)
-        self.state_pub = self.create_publisher(GridState, "/dso/grid_state", QOS_STREAM)
+        self.state_pub = self.create_publisher(GridState, "/dso/grid_state", QOS_SETTLED)
         self.create_subscription(EvDispatch, "/ev/dispatch", self._on_dispatch, QOS_STREAM)
         self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
         self.policy_msg: PolicyParameters | None = None
@@ -140,12 +151,37 @@ class DsoNode(Node):
     def _on_dispatch(self, msg: EvDispatch) -> None:
         if self.p["train_mode"] and msg.header.stamp.sec != self._stamp(int(msg.tick)).sec:
             return  # a dispatch of an earlier training episode's day: never settled
-        self.dispatch.setdefault(int(msg.tick), {})[msg.host] = msg
+        tick = int(msg.tick)
+        if tick < self.tick_now:
+            return  # settled already (e.g. resent by DDS after a link came back): never twice
+        fields = {f: getattr(msg, f) for f in ("bus", "connected", "p_kw", "q_kvar", "fr_kw")}
+        fields |= {f: getattr(msg, f) for f in ("fr_scheduled_kw", "energy_kwh")}
+        cause = self.gate.check(msg.host, list(msg.ev_id), fields)
+        if not cause and msg.host in self.dispatch.get(tick, {}):
+            cause = SECOND_DISPATCH
+        if cause:
+            count = self.gate.reject(msg.host, cause)
+            if self.gate.should_log(count):
+                self.get_logger().warning(
+                    f"tick {tick}: rejected /ev/dispatch from host '{msg.host}' "
+                    f"({len(msg.ev_id)} EVs): {cause} [{count} so far]; not settled"
+                )
+            return
+        self.dispatch.setdefault(tick, {})[msg.host] = msg
 
     def _on_policy(self, msg: PolicyParameters) -> None:
         self.policy_msg = msg
 
     def _on_schedule(self, msg: DayAheadSchedule) -> None:
+        if self.p["train_mode"]:
+            return  # each iteration's schedule comes from /tso/solve_day_ahead
+        if msg.day != self.model.day.isoformat():
+            self.get_logger().warning(
+                f"ignored a /tso/day_ahead for {msg.day or '(no day)'} (scenario "
+                f"{msg.scenario!r}): this DSO runs {self.model.day}",
+                throttle_duration_sec=10.0,
+            )
+            return
         self.schedule = msg
         self.get_logger().info(f"received the TSO day-ahead schedule for {msg.day}")
 
@@ -217,10 +253,15 @@ class DsoNode(Node):
             wait_s = float(self.p["dispatch_deadline_s"])
             if tick == 0 and self.p["train_mode"]:
                 wait_s = max(wait_s, float(self.p["episode_start_wait_s"]))
-            ev_p, ev_q, missing = self._collect_dispatch(tick, executor, wait_s)
+            self.tick_now = tick
+            ev_p, ev_q, settled = self._collect_dispatch(tick, executor, wait_s)
+            missing = len(self.hosts) - len(settled)
             result = self.model.solve_tick(tick, float(prices[tick]), ev_p, ev_q)
             self.model.summary.add(tick, result, missing)
-            self.state_pub.publish(self._grid_state(tick, result, float(prices[tick]), missing))
+            msg = self._grid_state(tick, result, float(prices[tick]), missing)
+            msg.settled_hosts = settled
+            msg.n_dispatch_rejected = self.gate.n_rejected
+            self.state_pub.publish(msg)
             if self.ticks_csv is not None:
                 self.ticks_csv.write_rows(self.model.tick_rows(tick, result, ev_p, ev_q))
             flag = "" if result.feasible else " INFEASIBLE (slack used)"
@@ -276,12 +317,13 @@ class DsoNode(Node):
 
     def _collect_dispatch(
         self, tick: int, executor: SingleThreadedExecutor, wait_s: float
-    ) -> tuple[np.ndarray, np.ndarray, int]:
-        """Per-bus EV P and Q of this tick; hosts missing at the deadline count as idle."""
+    ) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """Per-bus EV P and Q of this tick, and the hosts settled; hosts missing at the
+        deadline count as idle."""
         n_bus = self.model.feeder.n_bus
         ev_p, ev_q = np.zeros(n_bus), np.zeros(n_bus)
         if not self.hosts:
-            return ev_p, ev_q, 0
+            return ev_p, ev_q, []
         deadline = time.monotonic() + wait_s
         repeat_at = time.monotonic() + CLOCK_REPEAT_S
         while time.monotonic() < deadline and len(
@@ -292,7 +334,9 @@ class DsoNode(Node):
                 self._publish_clock(tick)
                 repeat_at += CLOCK_REPEAT_S
         got = self.dispatch.pop(tick, {})
-        missing = 0
+        for stale in [t for t in self.dispatch if t < tick]:
+            del self.dispatch[stale]
+        settled = []
         for host in self.hosts:
             msg = got.get(host)
             if msg is None:
@@ -300,12 +344,12 @@ class DsoNode(Node):
                     f"tick {tick}: no dispatch from host '{host}' by the "
                     "deadline; its EVs are treated as idle"
                 )
-                missing += 1
                 continue
             idx = [self.model.feeder.bus_index(int(b)) for b in msg.bus]
             np.add.at(ev_p, idx, np.asarray(msg.p_kw))
             np.add.at(ev_q, idx, np.asarray(msg.q_kvar))
-        return ev_p, ev_q, missing
+            settled.append(host)
+        return ev_p, ev_q, settled
 
     def _spin_until(self, executor: SingleThreadedExecutor, wall_deadline: float) -> None:
         while (left := wall_deadline - time.monotonic()) > 0:
@@ -374,6 +418,7 @@ class DsoNode(Node):
                 "scenario": self.scenario["name"],
                 "complete": complete,
                 "dso": summary.to_dict(),
+                "dispatch_rejected": self.gate.summary(),
                 "text": text,
                 "written_at": dt.datetime.now(dt.UTC).isoformat(),
             },

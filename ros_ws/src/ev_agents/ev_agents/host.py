@@ -54,6 +54,9 @@ EV_COLUMNS = (
     "q_revenue_gbp",
     "host",
     "policy_sha256",
+    # 1: the DSO settled this host's dispatch; 0: it did not have it by its deadline (host
+    # down, link cut), settled the EVs idle (P = Q = R = 0, reward 0) and so does the host
+    "dispatch_settled",
 )
 
 
@@ -233,24 +236,53 @@ class EvHost:
         self.pending = None
         return d, rw, energy
 
-    def idle_until(self, tick: int) -> int:
-        """Advance idle (P = Q = R = 0; travel still consumes) to ``tick``; returns ticks skipped.
+    def settle_idle(
+        self,
+        p_lmp_by_bus: Sequence[float] | None = None,
+        q_lmp_by_bus: Sequence[float] | None = None,
+    ) -> tuple[Dispatch, RewardBreakdown, np.ndarray]:
+        """The DSO settled the current tick without this host's dispatch: the EVs were idle
+        (P = Q = R = 0; travel still consumes), whatever the host had dispatched.
 
-        Used when the host rejoins after a restart: the DSO treated its EVs as idle meanwhile.
+        With the tick's settled LMPs they are observed (and written); without (the settlement
+        never reached this host) the row's prices are NaN. Returns as :meth:`settle`.
         """
-        skipped = 0
+        zeros = np.zeros(self.n)
+        idle = Dispatch(
+            zeros, zeros, zeros, zeros, zeros, zeros, zeros, self.fleet_day.connected.copy()
+        )
+        if p_lmp_by_bus is not None and q_lmp_by_bus is not None:
+            self.observe_grid(p_lmp_by_bus, q_lmp_by_bus)
+        else:
+            self._lmp_p = self._lmp_q = np.full(self.n, np.nan)
+        rw = reward(idle, 0.0, 0.0, 0.0, self.kappa, TICK_H)  # nothing held, nothing owed
+        energy = self.fleet_day.energy_kwh.copy()
+        self.fleet_day.advance(idle)
+        self.pending = None
+        return idle, rw, energy
+
+    def idle_until(self, tick: int) -> list[tuple[int, Dispatch, RewardBreakdown, np.ndarray]]:
+        """Settle idle every tick before ``tick`` (see :meth:`settle_idle`, prices unknown).
+
+        Used when the host rejoins (a restart, a link that came back) and the settlements of
+        the ticks it missed never reached it: the DSO treated its EVs as idle meanwhile.
+        Returns (tick, dispatch, reward, energy) per tick skipped, for ev.csv.
+        """
+        skipped = []
         while self.tick < min(tick, self.n_ticks):
-            zeros = np.zeros(self.n)
-            idle = Dispatch(
-                zeros, zeros, zeros, zeros, zeros, zeros, zeros, self.fleet_day.connected.copy()
-            )
-            self.fleet_day.advance(idle)
-            skipped += 1
+            t = self.tick
+            skipped.append((t, *self.settle_idle()))
         self.pending = None
         return skipped
 
     def rows(
-        self, tick: int, d: Dispatch, rw: RewardBreakdown, energy: np.ndarray, policy_sha: str
+        self,
+        tick: int,
+        d: Dispatch,
+        rw: RewardBreakdown,
+        energy: np.ndarray,
+        policy_sha: str,
+        dispatch_settled: bool = True,
     ) -> list[list[Any]]:
         """Rows of ev.csv for a settled tick (one per EV)."""
         when = tick_time(self.day, tick).isoformat()
@@ -283,6 +315,7 @@ class EvHost:
                 rw.q_revenue_gbp[i],
                 self.host,
                 policy_sha,
+                int(dispatch_settled),
             ]
             for i in range(self.n)
         ]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,14 @@ from ev_agents.host import (
 )
 from ev_agents.network import set_torch_threads
 from tsodso_core.clock import tick_of
-from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, NodeFinished, declare_parameters, spin_node
+from tsodso_core.ros import (
+    QOS_LATCHED,
+    QOS_SETTLED,
+    QOS_STREAM,
+    NodeFinished,
+    declare_parameters,
+    spin_node,
+)
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
@@ -77,6 +85,12 @@ class EvHostNode(Node):
     # Exit (code 0) once the day's last tick is settled and written, so that the launcher,
     # which waits for the hosts after the DSO's last tick, never stops one before its last row.
     EXIT_AFTER_DAY = True
+    # /dso/grid_state with the DSO's history of the day: a host that (re)joins, after a
+    # restart or a cut link, gets every settlement it missed, in order (see _on_grid_state).
+    GRID_STATE_QOS = QOS_SETTLED
+    # Longest wall time to wait for the settlement of a dispatched tick once the DSO's /clock
+    # is two ticks further: after it, that tick counts as idle (the settlement is lost).
+    RESYNC_S = 3.0
 
     def __init__(self) -> None:
         super().__init__("ev_host")
@@ -106,9 +120,12 @@ class EvHostNode(Node):
         self.ready = False
         self.pub = None
         self.deferred: tuple[int, Time] | None = None
+        self.deferred_since = 0.0  # wall time of the first deferred /clock of this wait
         self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
         self.create_subscription(Clock, "/clock", self._on_clock, QOS_STREAM)
-        self.create_subscription(GridState, "/dso/grid_state", self._on_grid_state, QOS_STREAM)
+        self.create_subscription(
+            GridState, "/dso/grid_state", self._on_grid_state, self.GRID_STATE_QOS
+        )
         self.create_service(LoadPolicy, "~/load_policy", self._on_load_policy)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if not self.need_tso:
@@ -138,6 +155,11 @@ class EvHostNode(Node):
 
     def _on_schedule(self, msg: DayAheadSchedule) -> None:
         if msg.day != self.host.day.isoformat():
+            self.get_logger().warning(
+                f"ignored a /tso/day_ahead for {msg.day or '(no day)'} (scenario "
+                f"{msg.scenario!r}): this host runs {self.host.day}",
+                throttle_duration_sec=10.0,
+            )
             return
         self.host.schedule = HostSchedule.from_message(
             list(msg.ev_agent_ids),
@@ -182,18 +204,43 @@ class EvHostNode(Node):
         tick = self._tick_of(msg.clock.sec)
         if not 0 <= tick < self.host.n_ticks or tick < self.host.tick:
             return
-        if self.host.pending is not None and tick == self.host.tick:
-            return  # the DSO repeated /clock of a tick already dispatched
-        if self.host.pending is not None and tick == self.host.tick + 1:
-            # /clock of t+1 overtook /dso/grid_state of t (separate topics): act once settled.
-            self.deferred = (tick, msg.clock)
+        if self.host.pending is None:
+            self._act(tick, msg.clock)
             return
-        self._act(tick, msg.clock)
+        if tick == self.host.tick:
+            return  # the DSO repeated /clock of a tick already dispatched
+        # /clock of a later tick while ours is unsettled: /dso/grid_state of our tick overtook
+        # (separate topics) or is resent after a link came back. Act once it is settled.
+        if self.deferred is None:
+            self.deferred_since = time.monotonic()
+        if self.deferred is None or tick > self.deferred[0]:
+            self.deferred = (tick, msg.clock)
+        waited = time.monotonic() - self.deferred_since
+        if tick >= self.host.tick + 2 and waited > self.RESYNC_S:
+            self.get_logger().warning(
+                f"no settlement of tick {self.host.tick} within {self.RESYNC_S} s while the "
+                f"DSO is at tick {tick}: counting it idle, as the DSO did if it had no dispatch"
+            )
+            self.deferred = None
+            self._act(tick, msg.clock)
+
+    def _write(
+        self, tick: int, d: Dispatch, rw: RewardBreakdown, energy: np.ndarray, settled: bool
+    ) -> None:
+        """Append the tick's ev.csv rows and save the host's state (a restart resumes it)."""
+        if self.run_dir is None:
+            return
+        self.ev_csv.write_rows(self.host.rows(tick, d, rw, energy, self.policy_sha, settled))
+        write_json(
+            self.state_path, {**self.host.state(), "policy_path": self.policy_spec}, indent=None
+        )
 
     def _act(self, tick: int, stamp: Time) -> None:
         if tick > self.host.tick:
             skipped = self.host.idle_until(tick)
-            self.get_logger().warning(f"rejoined at tick {tick}: {skipped} ticks idle")
+            for row in skipped:
+                self._write(*row, settled=False)
+            self.get_logger().warning(f"rejoined at tick {tick}: {len(skipped)} ticks idle")
         if self.pending_policy is not None:
             self.policy, self.policy_sha, self.policy_spec = self.pending_policy
             self.pending_policy = None
@@ -222,19 +269,34 @@ class EvHostNode(Node):
         """Hook after a tick is settled (a learning host records the reward here)."""
 
     def _on_grid_state(self, msg: GridState) -> None:
-        if not self.ready:
+        """Settle the current tick as the DSO did: with our dispatch if it was in the OPF
+        (``settled_hosts``), else idle. A state of a tick already settled (resent, or the
+        DSO's history replayed on rejoining) is never settled twice; one of a later tick
+        waits, since the current one's is on its way or lost (then /clock resynchronises)."""
+        tick = int(msg.tick)
+        if not self.ready or tick != self.host.tick or tick >= self.host.n_ticks:
             return
-        if self.host.pending is None or int(msg.tick) != self.host.tick:
-            self.host.observe_grid(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
-            return
-        tick = self.host.tick
-        d, rw, energy = self.host.settle(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
-        self._on_settled(tick, d, rw)
-        if self.run_dir is not None:
-            self.ev_csv.write_rows(self.host.rows(tick, d, rw, energy, self.policy_sha))
-            write_json(
-                self.state_path, {**self.host.state(), "policy_path": self.policy_spec}, indent=None
+        if self._tick_of(msg.header.stamp.sec) != tick:
+            return  # a settlement of another day (an earlier training episode)
+        mine = self.get_name() in msg.settled_hosts
+        settled = self.host.pending is not None and mine
+        if settled:
+            d, rw, energy = self.host.settle(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
+            self._on_settled(tick, d, rw)
+        else:
+            if mine:  # settled a dispatch this host no longer holds (it died before settling)
+                self.get_logger().warning(
+                    f"tick {tick}: the DSO settled a dispatch of this host that a restart lost;"
+                    " its EVs are counted idle here"
+                )
+            d, rw, energy = self.host.settle_idle(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
+            self.get_logger().warning(
+                f"tick {tick}: the DSO settled this host's EVs idle (no dispatch by its deadline)",
+                throttle_duration_sec=2.0,
             )
+        self._write(tick, d, rw, energy, settled)
+        if self.deferred is not None and self.deferred[0] < self.host.tick:
+            self.deferred = None  # a /clock of a tick settled meanwhile
         if self.deferred is not None and self.deferred[0] == self.host.tick:
             deferred_tick, stamp = self.deferred
             self.deferred = None

@@ -38,6 +38,9 @@ class EdgeHostNode(EvHostNode):
     """EV host + the agent side of LAPG (memories, Condition 1, uploads)."""
 
     EXIT_AFTER_DAY = False  # one day per iteration, until the trainer's last
+    # No replay of the DSO's history: it holds earlier episodes' ticks, which a fresh
+    # episode must never settle (the same tick numbers, maybe the same day).
+    GRID_STATE_QOS = QOS_STREAM
 
     def __init__(self) -> None:
         super().__init__()

@@ -6,6 +6,7 @@ them all; the supervisor that runs the plan is generic and lives in ``tsodso_cor
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -45,14 +46,32 @@ def check_plan(scenario: dict[str, Any], mode: str = "run") -> None:
         ) from None
 
 
+def host_names(scenario: dict[str, Any]) -> list[str]:
+    """Names of the EV host nodes the scenario plans (``ev.hosts``), in launch order."""
+    if scenario["ev"]["n_ev"] == 0:
+        return []
+    if scenario["ev"]["hosts"] == "per_station":
+        return [f"ev_host_{s['name']}" for s in scenario["dso"]["stations"]]
+    return [f"ev_host_{e}" for e in fleet_from_scenario(scenario).agent_ids]
+
+
 def plan_nodes(
-    scenario: dict[str, Any], run_dir: Path, config_path: Path, mode: str = "run"
+    scenario: dict[str, Any],
+    run_dir: Path,
+    config_path: Path,
+    mode: str = "run",
+    only_host: str | None = None,
 ) -> list[NodeSpec]:
     """The scenario's nodes; every node reads the resolved ``config_path`` and ``run_dir``.
 
     ``mode="train"``: the same TSO, DSO and hosts, with the DSO running the day of every
     iteration, learning hosts (``lapg_trainer.edge_node``) and the ``lapg_trainer`` node, which
     ends the run. Per-day files (ticks.csv, ev.csv, day_ahead.json) are not written then.
+
+    A planned host named in ``run.external_hosts`` is not started: it runs on another machine
+    and the DSO waits for it as for the others. ``only_host`` plans that one host alone (the
+    other machine's side, from the same scenario): required, and in run mode ending the run
+    when it exits after the day's last tick.
     """
     train = mode == "train"
     common = {"use_sim_time": True, "scenario": str(config_path), "run_dir": str(run_dir)}
@@ -78,10 +97,23 @@ def plan_nodes(
     dso.parameters["train_mode"] = train
     host_common = {**common, "run_dir": ""} if train else common
     module = "lapg_trainer.edge_node" if train else "ev_agents.node"
-    nodes = [dso, *_ev_hosts(scenario, host_common, module)]
+    planned = _ev_hosts(scenario, host_common, module)
+    if only_host is not None:
+        [spec] = [h for h in planned if h.name == only_host] or [None]
+        if spec is None:
+            raise PlanError(
+                f"--host {only_host}: the scenario plans no such EV host; use one of "
+                f"{[h.name for h in planned][:8]} (the same scenario and --set overrides as "
+                "the DSO's side)"
+            )
+        spec.required, spec.ends_run = True, not train
+        return [spec]
+    external = [str(h) for h in run["external_hosts"]]
+    nodes = [dso, *(h for h in planned if h.name not in external)]
     # The DSO waits each tick for the launched hosts and for any started outside the launcher.
-    hosts = [n.name for n in nodes[1:]] + [str(h) for h in run["external_hosts"]]
+    hosts = [h.name for h in planned] + [h for h in external if h not in host_names(scenario)]
     dso.parameters["expected_hosts"] = ",".join(hosts)
+    dso.parameters["host_groups"] = json.dumps(host_groups(scenario, planned))
     if train:
         nodes.append(
             NodeSpec(
@@ -107,6 +139,24 @@ def plan_nodes(
         dso.start_after = ("tso_node", "published /tso/day_ahead")
         nodes.insert(0, tso)
     return nodes
+
+
+def host_groups(scenario: dict[str, Any], hosts: list[NodeSpec]) -> dict[str, dict[str, int]]:
+    """Per planned host, its EVs and their IEEE buses: what the DSO lets it dispatch."""
+    if not hosts:
+        return {}
+    fleet = fleet_from_scenario(scenario)
+    out = {}
+    for spec in hosts:
+        stations = [s for s in spec.parameters["stations"].split(",") if s]
+        only = set(filter(None, spec.parameters.get("ev_ids", "").split(",")))
+        idx = [i for s in stations for i in fleet.station_indices(s).tolist()]
+        out[spec.name] = {
+            fleet.agent_ids[i]: int(fleet.bus[i])
+            for i in sorted(idx)
+            if not only or fleet.agent_ids[i] in only
+        }
+    return out
 
 
 def _ev_hosts(

@@ -23,6 +23,15 @@ QOS_STREAM = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
 )
+# /dso/grid_state as the DSO publishes it: reliable and transient_local with a day's history
+# (96 ticks), so a host that (re)joins, after a restart or a cut link that outlasted the DDS
+# lease, receives every settlement it missed, in order. Volatile subscribers still match.
+QOS_SETTLED = QoSProfile(
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
 # The day-ahead schedule: latched, so late joiners (a restarted host, the CLI) get it.
 QOS_LATCHED = QoSProfile(
     depth=1,

@@ -29,6 +29,7 @@ from typing import Any
 
 import yaml
 
+from tsodso_core.discovery import RANGES, check_peer
 from tsodso_core.fleet import FleetConfig
 
 REQUIRED = object()
@@ -136,6 +137,24 @@ SCHEMA: dict[str, Field] = {
         ),
         out_dir=Field(
             str, "folder that receives run folders (relative to the repo root)", default="runs"
+        ),
+        discovery=section(
+            "DDS discovery of the nodes the launcher starts (the environment's "
+            "ROS_AUTOMATIC_DISCOVERY_RANGE / ROS_STATIC_PEERS win over these)",
+            range=Field(
+                str,
+                "ROS_AUTOMATIC_DISCOVERY_RANGE: subnet (multicast), localhost, off, "
+                "system_default; '' = leave it to the environment (ROS default: subnet)",
+                default="",
+                choices=("", *RANGES),
+            ),
+            static_peers=Field(
+                list,
+                "ROS_STATIC_PEERS: addresses of the other machines, reached by unicast "
+                "(for networks without multicast; use with range localhost)",
+                default=[],
+                items="run.discovery.static_peers",
+            ),
         ),
     ),
 }
@@ -421,3 +440,4 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 
 register_item_check("ev.fleet", lambda item, parent: FleetConfig.from_dict(item))
+register_item_check("run.discovery.static_peers", check_peer)

@@ -43,4 +43,8 @@ float64 max_ampacity_violation_pct
 string solver_status
 float64 solve_time_ms
 float64 cost_gbp_per_h                 # optimal objective (eq. dso obj)
-uint32 n_ev_missing                    # EVs treated as idle: their host missed the deadline
+uint32 n_ev_missing                    # expected EV hosts that missed the deadline (their EVs idle)
+string[] settled_hosts                 # hosts whose dispatch this tick settled; any other host's
+                                       # EVs were settled idle (P = Q = R = 0) this tick
+uint32 n_dispatch_rejected            # /ev/dispatch messages rejected so far this day (stray
+                                       # host, EVs outside its group, ...; never settled)
