@@ -87,3 +87,14 @@ def test_host_groups_parameter() -> None:
     assert parse_host_groups('{"h": {"ev1": 13}}') == {"h": {"ev1": 13}}
     with pytest.raises(ValueError, match="host_groups"):
         parse_host_groups("[1, 2]")
+
+
+def test_a_stray_publisher_does_not_stand_in_for_a_planned_host() -> None:
+    from dso_node.dispatch_gate import hosts_announced
+
+    expected, named = ["ev_host_home", "ev_host_office"], ["ev_host_home", "ev_host_office"]
+    assert hosts_announced(expected, named, ["ev_host_office", "ev_host_home"])
+    assert not hosts_announced(expected, named, ["ev_host_office", "stray_participant"])
+    # a host outside the plan (any node name) is counted
+    assert hosts_announced(["fake_host"], [], ["lockstep_peers"])
+    assert not hosts_announced(["fake_host"], [], [])

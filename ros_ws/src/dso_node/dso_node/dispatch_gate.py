@@ -102,3 +102,15 @@ class DispatchGate:
                 {"host": h, "cause": c, "count": n} for (h, c), n in sorted(self.rejected.items())
             ],
         }
+
+
+def hosts_announced(
+    expected: Sequence[str], named: Sequence[str], publisher_nodes: Sequence[str]
+) -> bool:
+    """Before tick 0: are the expected hosts up, judged by the nodes publishing /ev/dispatch?
+
+    A host of ``named`` (planned, so its node name is its host name) must be among them, so a
+    stray publisher cannot stand in for it; for the others only the number of publishers
+    counts (a host started outside the plan may run under another node name).
+    """
+    return set(named) <= set(publisher_nodes) and len(publisher_nodes) >= len(expected)

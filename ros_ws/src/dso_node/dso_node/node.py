@@ -28,7 +28,12 @@ from dso_node.day import (
     substation_prices,
     tso_price_gbp_per_kwh,
 )
-from dso_node.dispatch_gate import SECOND_DISPATCH, DispatchGate, parse_host_groups
+from dso_node.dispatch_gate import (
+    SECOND_DISPATCH,
+    DispatchGate,
+    hosts_announced,
+    parse_host_groups,
+)
 from dso_node.distflow import TickResult
 from tsodso_core.clock import TICK_S, tick_time
 from tsodso_core.ros import QOS_LATCHED, QOS_SETTLED, QOS_STREAM, declare_parameters
@@ -152,11 +157,11 @@ class DsoNode(Node):
         if self.p["train_mode"] and msg.header.stamp.sec != self._stamp(int(msg.tick)).sec:
             return  # a dispatch of an earlier training episode's day: never settled
         tick = int(msg.tick)
-        if tick < self.tick_now:
-            return  # settled already (e.g. resent by DDS after a link came back): never twice
         fields = {f: getattr(msg, f) for f in ("bus", "connected", "p_kw", "q_kvar", "fr_kw")}
         fields |= {f: getattr(msg, f) for f in ("fr_scheduled_kw", "energy_kwh")}
         cause = self.gate.check(msg.host, list(msg.ev_id), fields)
+        if not cause and tick < self.tick_now:
+            return  # settled already (e.g. resent by DDS after a link came back): never twice
         if not cause and msg.host in self.dispatch.get(tick, {}):
             cause = SECOND_DISPATCH
         if cause:
@@ -282,16 +287,20 @@ class DsoNode(Node):
 
     def _wait_for_hosts(self, executor: SingleThreadedExecutor) -> None:
         """Before tick 0, wait (up to host_wait_s) until every expected host publishes."""
+        named = [h for h in self.hosts if h in self.gate.groups]
+
+        def up() -> bool:
+            nodes = [i.node_name for i in self.get_publishers_info_by_topic("/ev/dispatch")]
+            return hosts_announced(self.hosts, named, nodes)
+
         deadline = time.monotonic() + float(self.p["host_wait_s"])
-        while (
-            self.count_publishers("/ev/dispatch") < len(self.hosts) and time.monotonic() < deadline
-        ):
+        while not up() and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        have = self.count_publishers("/ev/dispatch")
-        if have < len(self.hosts):
+        if not up():
+            nodes = sorted({i.node_name for i in self.get_publishers_info_by_topic("/ev/dispatch")})
             self.get_logger().warning(
-                f"only {have} of {len(self.hosts)} EV hosts are up after "
-                f"{self.p['host_wait_s']} s; starting anyway"
+                f"not every EV host of {self.hosts} is up after {self.p['host_wait_s']} s "
+                f"(publishing /ev/dispatch: {nodes}); starting anyway"
             )
 
     def _tso_prices(self, executor: SingleThreadedExecutor) -> np.ndarray:

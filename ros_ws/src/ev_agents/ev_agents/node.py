@@ -154,10 +154,11 @@ class EvHostNode(Node):
         )
 
     def _on_schedule(self, msg: DayAheadSchedule) -> None:
-        if msg.day != self.host.day.isoformat():
+        if msg.day != self.host.day.isoformat() or not self.need_tso:
+            why = f"this host runs {self.host.day}" if self.need_tso else "the TSO is disabled"
             self.get_logger().warning(
                 f"ignored a /tso/day_ahead for {msg.day or '(no day)'} (scenario "
-                f"{msg.scenario!r}): this host runs {self.host.day}",
+                f"{msg.scenario!r}): {why}",
                 throttle_duration_sec=10.0,
             )
             return

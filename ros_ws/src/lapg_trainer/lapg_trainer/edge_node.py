@@ -60,7 +60,8 @@ class EdgeHostNode(EvHostNode):
     # --- episodes ---------------------------------------------------------------------------
     def _on_schedule(self, msg: DayAheadSchedule) -> None:
         self.schedules[msg.day] = msg  # a later episode of that day needs it again
-        super()._on_schedule(msg)
+        if msg.day == self.host.day.isoformat():  # other days: kept for their episodes
+            super()._on_schedule(msg)
 
     def _on_policy(self, msg: PolicyParameters) -> None:
         key = (int(msg.iteration), str(msg.policy_sha256))

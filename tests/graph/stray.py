@@ -1,0 +1,85 @@
+"""A stray participant on the DDS domain, for the edge tests: run as a script in a namespace.
+
+On every new ``/clock`` tick it publishes two dispatches the DSO must reject: one from a host the
+DSO does not expect, one under an expected host's name with EV ids of another host's group. Once
+it latches a ``/tso/day_ahead`` for another day, which the DSO and the hosts must ignore. On
+SIGINT/SIGTERM it prints one JSON line with what it published.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import signal
+import sys
+
+import rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from tsodso_msgs.msg import DayAheadSchedule, EvDispatch
+
+RELIABLE = QoSProfile(
+    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+)
+LATCHED = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--day", required=True, help="the run's day, YYYY-MM-DD")
+    ap.add_argument("--other-day", required=True, help="day of the stray /tso/day_ahead")
+    ap.add_argument("--impersonate", required=True, help="an expected host's name")
+    ap.add_argument("--foreign-evs", required=True, help="comma-separated EV ids not its own")
+    ap.add_argument("--foreign-bus", type=int, required=True, help="their station's bus")
+    args = ap.parse_args()
+    day0 = dt.datetime.combine(dt.date.fromisoformat(args.day), dt.time(), dt.UTC).timestamp()
+    evs = args.foreign_evs.split(",")
+    sent = {"unexpected_host": 0, "foreign_evs": 0, "day_ahead": 0}
+    rclpy.init()
+    node = rclpy.create_node("stray_participant")
+    dispatch = node.create_publisher(EvDispatch, "/ev/dispatch", RELIABLE)
+    sched = node.create_publisher(DayAheadSchedule, "/tso/day_ahead", LATCHED)
+    seen: set[int] = set()
+
+    def on_clock(msg: Clock) -> None:
+        tick = int((msg.clock.sec - day0) // 900)
+        if tick in seen:
+            return
+        seen.add(tick)
+        if not sent["day_ahead"]:
+            sched.publish(DayAheadSchedule(scenario="stray", day=args.other_day, n_periods=96))
+            sent["day_ahead"] += 1
+        for host, ids, key in (
+            ("stray_host", evs, "unexpected_host"),
+            (args.impersonate, evs, "foreign_evs"),
+        ):
+            n = len(ids)
+            out = EvDispatch(tick=tick, host=host, policy_sha256="stray", ev_id=ids)
+            out.header.stamp = msg.clock
+            out.bus, out.connected = [args.foreign_bus] * n, [True] * n
+            out.p_kw, out.q_kvar = [500.0] * n, [0.0] * n  # would overload the feeder if settled
+            out.fr_kw = out.fr_scheduled_kw = [0.0] * n
+            out.energy_kwh = [10.0] * n
+            dispatch.publish(out)
+            sent[key] += 1
+
+    node.create_subscription(Clock, "/clock", on_clock, RELIABLE)
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(1))
+    try:
+        while not stop:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    finally:
+        print(json.dumps(sent), flush=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
