@@ -309,3 +309,6 @@ def test_a_host_cut_off_during_training_is_skipped_then_trains_on(
     # The trainer takes a report only for its current iteration: the healed host acts with,
     # and reports on, the current θ.
     assert all(int(r["hosts_reported"]) == 2 for r in later), later
+    # ... and its uploads are accepted again (only those of the current iteration are): the
+    # staleness bound forces its agents, skipped while it was cut off, to upload.
+    assert any(home & set(r["uploaded_agents"].split()) for r in later), later
