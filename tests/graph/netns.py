@@ -203,6 +203,12 @@ class Topology:
         """Cut (``up=False``) or restore host ``i``'s link, on the core side of its veth."""
         _ip("link", "set", self.core_link(i), "up" if up else "down", ns=self.outer)
 
+    def add_delay(self, i: int, delay_ms: float) -> None:
+        """Delay every packet leaving the outer end of host ``i``'s veth (``tc netem``)."""
+        cmd = ["ip", "netns", "exec", self.outer, "tc", "qdisc", "add", "dev"]
+        cmd += [self.core_link(i), "root", "netem", "delay", f"{delay_ms}ms"]
+        subprocess.run(cmd, check=True, capture_output=True, timeout=20)
+
     def wrap(self, ns: str, argv: list[str]) -> list[str]:
         """``argv`` run inside namespace ``ns`` (the environment is kept by ``ip netns exec``)."""
         return ["ip", "netns", "exec", ns, *argv]
@@ -210,6 +216,27 @@ class Topology:
     def peers(self) -> list[str]:
         """Every address of the topology (for ROS_STATIC_PEERS)."""
         return [self.core_ip, *(self.host_ip(i) for i in range(self.n_hosts))]
+
+
+def netem_unavailable() -> str | None:
+    """Why ``tc qdisc … netem`` cannot add a delay here (None: it can)."""
+    probe = f"{PREFIX}{os.getpid()}netem"
+    made = _ip("netns", "add", probe, check=False)
+    if made.returncode != 0:
+        return f"`ip netns add` fails: {made.stderr.strip()}"
+    try:
+        _ip("link", "add", "va", "type", "veth", "peer", "name", "vb", ns=probe)
+        tc = ["ip", "netns", "exec", probe, "tc", "qdisc", "add", "dev", "va", "root"]
+        proc = subprocess.run(
+            [*tc, "netem", "delay", "10ms"], capture_output=True, text=True, timeout=20
+        )
+        if proc.returncode != 0:
+            return f"tc netem fails: {(proc.stderr or proc.stdout).strip()}"
+        return None
+    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        return f"tc netem fails: {exc}"
+    finally:
+        _ip("netns", "del", probe, check=False)
 
 
 @contextlib.contextmanager
