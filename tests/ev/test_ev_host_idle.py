@@ -52,5 +52,8 @@ def test_idle_until_settles_each_missed_tick_once_with_unknown_prices(host: EvHo
     skipped = host.idle_until(3)
     assert [t for t, *_ in skipped] == [0, 1, 2] and host.tick == 3 and host.pending is None
     assert host.idle_until(2) == []  # never back, never twice
-    rows = host.rows(*skipped[-1], "sha", dispatch_settled=False)
+    rows = host.rows(*skipped[-1], "sha", dispatch_settled=False, prices_known=False)
     assert np.isnan(rows[0][EV_COLUMNS.index("p_lmp_gbp_per_kwh")])
+    # The last settled prices stay the observation: the policy acts on at the rejoin.
+    assert np.isfinite(host.observations()).all()
+    host.act(make_rule_policy("price_following"))

@@ -245,7 +245,8 @@ class EvHost:
         (P = Q = R = 0; travel still consumes), whatever the host had dispatched.
 
         With the tick's settled LMPs they are observed (and written); without (the settlement
-        never reached this host) the row's prices are NaN. Returns as :meth:`settle`.
+        never reached this host) the last observed LMPs stay the observation and the rows'
+        prices are written empty (``rows(..., prices_known=False)``). Returns as :meth:`settle`.
         """
         zeros = np.zeros(self.n)
         idle = Dispatch(
@@ -253,8 +254,6 @@ class EvHost:
         )
         if p_lmp_by_bus is not None and q_lmp_by_bus is not None:
             self.observe_grid(p_lmp_by_bus, q_lmp_by_bus)
-        else:
-            self._lmp_p = self._lmp_q = np.full(self.n, np.nan)
         rw = reward(idle, 0.0, 0.0, 0.0, self.kappa, TICK_H)  # nothing held, nothing owed
         energy = self.fleet_day.energy_kwh.copy()
         self.fleet_day.advance(idle)
@@ -283,10 +282,14 @@ class EvHost:
         energy: np.ndarray,
         policy_sha: str,
         dispatch_settled: bool = True,
+        prices_known: bool = True,
     ) -> list[list[Any]]:
-        """Rows of ev.csv for a settled tick (one per EV)."""
+        """Rows of ev.csv for a settled tick (one per EV); ``prices_known=False``: the tick's
+        settlement never reached the host, its LMPs are written as NaN (empty)."""
         when = tick_time(self.day, tick).isoformat()
         lim = self.limits
+        lmp_p = self._lmp_p if prices_known else np.full(self.n, np.nan)
+        lmp_q = self._lmp_q if prices_known else np.full(self.n, np.nan)
         lfr = float(self.schedule.fr_price_gbp_per_kw_h[tick])
         return [
             [
@@ -305,8 +308,8 @@ class EvHost:
                 d.q_kvar[i],
                 d.fr_kw[i],
                 d.fr_scheduled_kw[i],
-                self._lmp_p[i],
-                self._lmp_q[i],
+                lmp_p[i],
+                lmp_q[i],
                 lfr,
                 rw.total_gbp[i],
                 rw.fr_revenue_gbp[i],

@@ -226,12 +226,19 @@ class EvHostNode(Node):
             self._act(tick, msg.clock)
 
     def _write(
-        self, tick: int, d: Dispatch, rw: RewardBreakdown, energy: np.ndarray, settled: bool
+        self,
+        tick: int,
+        d: Dispatch,
+        rw: RewardBreakdown,
+        energy: np.ndarray,
+        settled: bool,
+        prices_known: bool = True,
     ) -> None:
         """Append the tick's ev.csv rows and save the host's state (a restart resumes it)."""
         if self.run_dir is None:
             return
-        self.ev_csv.write_rows(self.host.rows(tick, d, rw, energy, self.policy_sha, settled))
+        rows = self.host.rows(tick, d, rw, energy, self.policy_sha, settled, prices_known)
+        self.ev_csv.write_rows(rows)
         write_json(
             self.state_path, {**self.host.state(), "policy_path": self.policy_spec}, indent=None
         )
@@ -240,7 +247,7 @@ class EvHostNode(Node):
         if tick > self.host.tick:
             skipped = self.host.idle_until(tick)
             for row in skipped:
-                self._write(*row, settled=False)
+                self._write(*row, settled=False, prices_known=False)
             self.get_logger().warning(f"rejoined at tick {tick}: {len(skipped)} ticks idle")
         if self.pending_policy is not None:
             self.policy, self.policy_sha, self.policy_spec = self.pending_policy
