@@ -253,6 +253,7 @@ def test_a_host_whose_link_goes_down_and_up_rejoins_consistently(
         stay = plugged.loc[t] & plugged.loc[t + 1]
         np.testing.assert_allclose(e.loc[t + 1][stay], e.loc[t][stay], rtol=0, atol=1e-12)
     assert (ev.loc[ev["tick"] > missed[-1], "dispatch_settled"] == 1).all()  # back in lockstep
+    assert f"rejoined at tick {missed[-1] + 1}: {len(missed)} ticks idle" in run.hosts[cut].output
 
 
 def _metrics(folder: Path) -> list[dict[str, str]]:

@@ -121,6 +121,7 @@ class EvHostNode(Node):
         self.pub = None
         self.deferred: tuple[int, Time] | None = None
         self.deferred_since = 0.0  # wall time of the first deferred /clock of this wait
+        self.idle_run = 0  # ticks settled idle since the host last dispatched a settled tick
         self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
         self.create_subscription(Clock, "/clock", self._on_clock, QOS_STREAM)
         self.create_subscription(
@@ -248,7 +249,10 @@ class EvHostNode(Node):
             skipped = self.host.idle_until(tick)
             for row in skipped:
                 self._write(*row, settled=False, prices_known=False)
-            self.get_logger().warning(f"rejoined at tick {tick}: {len(skipped)} ticks idle")
+            self.idle_run += len(skipped)
+        if self.idle_run:
+            self.get_logger().warning(f"rejoined at tick {tick}: {self.idle_run} ticks idle")
+            self.idle_run = 0
         if self.pending_policy is not None:
             self.policy, self.policy_sha, self.policy_spec = self.pending_policy
             self.pending_policy = None
@@ -302,6 +306,7 @@ class EvHostNode(Node):
                 f"tick {tick}: the DSO settled this host's EVs idle (no dispatch by its deadline)",
                 throttle_duration_sec=2.0,
             )
+        self.idle_run += not settled
         self._write(tick, d, rw, energy, settled)
         if self.deferred is not None and self.deferred[0] < self.host.tick:
             self.deferred = None  # a /clock of a tick settled meanwhile
