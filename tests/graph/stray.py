@@ -3,7 +3,8 @@
 On every new ``/clock`` tick it publishes two dispatches the DSO must reject: one from a host the
 DSO does not expect, one under an expected host's name with EV ids of another host's group. Once
 it latches a ``/tso/day_ahead`` for another day, which the DSO and the hosts must ignore. On
-SIGINT/SIGTERM it prints one JSON line with what it published.
+SIGINT/SIGTERM it prints one JSON line with what it published and, per tick, what the DSO's
+``/dso/grid_state`` said: the hosts it settled and its count of rejected dispatches.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from tsodso_msgs.msg import DayAheadSchedule, EvDispatch
+from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
 
 RELIABLE = QoSProfile(
     depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
@@ -67,7 +68,16 @@ def main() -> int:
             dispatch.publish(out)
             sent[key] += 1
 
+    states: dict[int, dict] = {}
+
+    def on_state(msg: GridState) -> None:
+        states[int(msg.tick)] = {
+            "settled_hosts": sorted(msg.settled_hosts),
+            "n_dispatch_rejected": int(msg.n_dispatch_rejected),
+        }
+
     node.create_subscription(Clock, "/clock", on_clock, RELIABLE)
+    node.create_subscription(GridState, "/dso/grid_state", on_state, RELIABLE)
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
@@ -75,7 +85,7 @@ def main() -> int:
         while not stop:
             rclpy.spin_once(node, timeout_sec=0.1)
     finally:
-        print(json.dumps(sent), flush=True)
+        print(json.dumps({**sent, "grid_states": states}), flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

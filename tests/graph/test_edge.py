@@ -195,6 +195,12 @@ def test_hosts_in_namespaces_run_the_localhost_day_and_strays_are_rejected(
     assert 1 <= counts.get(("stray_host", UNEXPECTED_HOST), 0) <= sent["unexpected_host"]
     assert 1 <= counts.get(("ev_host_home", FOREIGN_EVS), 0) <= sent["foreign_evs"]
     assert rejected["n_rejected"] == sum(counts.values())
+    # ... and in the DSO's GridState: every tick settled both hosts, the count only grows.
+    states = {int(t): v for t, v in sent["grid_states"].items()}
+    assert sorted(states) == list(range(n_ticks)), stray.output
+    assert all(v["settled_hosts"] == sorted(HOSTS) for v in states.values())
+    seen = [states[t]["n_dispatch_rejected"] for t in range(n_ticks)]
+    assert seen == sorted(seen) and 2 <= seen[-1] <= rejected["n_rejected"]
     assert "rejected /ev/dispatch from host 'stray_host'" in dso_log
     for proc in (run.core, *run.hosts):
         assert "ignored a /tso/day_ahead for 2016-12-08" in proc.output, proc.output[-3000:]

@@ -17,6 +17,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -44,6 +45,7 @@ from tsodso_msgs.srv import SolveDayAhead
 
 # name -> (type, default, description)
 CLOCK_REPEAT_S = 0.25  # while waiting for dispatch, /clock of the tick is repeated this often
+FINAL_ACK_S = 5.0  # longest wait, after the day, for every subscriber to acknowledge the last tick
 
 PARAMETERS = {
     "scenario": (ParameterType.PARAMETER_STRING, "", "resolved scenario YAML of the run"),
@@ -198,6 +200,14 @@ class DsoNode(Node):
         prices = self.prices if self.prices is not None else self._tso_prices(executor)
         self._run_ticks(executor, prices)
         self.write_summary(complete=True)
+        # Exiting right after the last publish can lose that GridState on its way to a host on
+        # another machine (seen across network namespaces): the host would never settle the
+        # last tick. Wait (bounded) until every reader has acknowledged it.
+        if not self.state_pub.wait_for_all_acked(Duration(seconds=float(FINAL_ACK_S))):
+            self.get_logger().warning(
+                f"the last /dso/grid_state was not acknowledged by every subscriber within "
+                f"{FINAL_ACK_S} s (a host cut off?)"
+            )
 
     def run_training(self, executor: SingleThreadedExecutor) -> int:
         """Train mode: the day of each new θ^k on /lapg/policy, until the trainer's last.
