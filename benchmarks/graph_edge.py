@@ -1,13 +1,15 @@
 """Benchmark: the lockstep with EV hosts on other "machines" (network namespaces) vs localhost.
 
-Three runs of the 33-bus day with 8 EVs on two hosts, no TSO (constant substation price), real
+Runs of the 33-bus day with 8 EVs on two hosts, no TSO (constant substation price), real
 DDS (rmw_fastrtps_cpp), ``--ticks`` fast-paced ticks each:
 
 1. localhost: every node in this machine's namespace (the launcher starts the hosts);
 2. namespaces: the DSO side in a core namespace, each host alone (``scripts/launch.py --host``)
    in a namespace of its own, joined by veth pairs to a bridge (multicast discovery);
 3. link faults: as 2, with ``run.dispatch_deadline_s`` = ``--deadline-s``; ``--cuts`` times the
-   home host's link is taken down until the DSO has missed it for 3 ticks, then brought up.
+   home host's link is taken down until the DSO has missed it for 3 ticks, then brought up;
+4. one long cut (``--long-cut-s``, default 26 s: beyond Fast DDS's 20 s participant lease) in a
+   paced day (1 s per tick); it fails unless the host rejoins with every missed tick marked.
 
 Tick latency is the wall time from one tick's solve to the next's (the DSO's log stamps): the
 lockstep's period (``/clock`` → every host's ``/ev/dispatch`` → solve → ``/dso/grid_state``).
@@ -42,6 +44,7 @@ from edge_runs import (  # noqa: E402
     launch_argv,
     missing_ticks,
     percentile,
+    read_ev,
     tick_latencies_s,
     tick_walls,
 )
@@ -150,12 +153,60 @@ def link_faults(args: argparse.Namespace, folder: Path, domain: int) -> dict[str
     }
 
 
+def long_cut(args: argparse.Namespace, folder: Path, domain: int) -> dict[str, float]:
+    """One cut longer than Fast DDS's participant lease (20 s): the DSO forgets the host's
+    participant and rediscovers it; paced at 1 s per tick (``--rtf 900``)."""
+    cut, host = 1, HOSTS[1]
+    n_ticks = int(args.long_cut_s) + 20
+    with netns.topology(len(HOSTS)) as topo:
+        run = EdgeRun(
+            topo,
+            (
+                *("--ticks", str(n_ticks), *SHORT_DAY, "--pacing", "realtime", "--rtf", "900"),
+                *("--set", "run.dispatch_deadline_s=0.4"),
+            ),
+            folder,
+            {**LAN, "ROS_DOMAIN_ID": str(domain)},
+            core_args=("--verbose",),
+        )
+        try:
+            while len(tick_walls(run.core.output)) < 5 and run.core.proc.poll() is None:
+                time.sleep(0.05)
+            topo.set_link(cut, up=False)
+            time.sleep(args.long_cut_s)
+            up_at = time.time()
+            topo.set_link(cut, up=True)
+            if not run.wait(600) or run.core.proc.returncode != 0:
+                sys.exit(f"graph_edge: the long-cut run failed:\n{run.report()}")
+        finally:
+            topo.set_link(cut, up=True)
+            run.stop()
+    out = run.core.output
+    missed = missing_ticks(out, host)
+    walls = tick_walls(out)
+    back = [t for t in walls if missed and t > missed[-1]]
+    ev = read_ev([run.host_dirs()[cut]])
+    marked = sorted(ev.loc[ev["dispatch_settled"] == 0, "tick"].unique().tolist())
+    if not back or marked != missed or ev.groupby("tick")["ev_id"].count().nunique() != 1:
+        sys.exit(
+            f"graph_edge: after the long cut the host did not rejoin consistently:\n"
+            f"missed {missed}, marked {marked}\n{run.report()}"
+        )
+    return {"rejoin_s": round(walls[min(back)] - up_at, 3), "ticks_missed": len(missed)}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ticks", type=int, default=96, help="ticks per run (default 96)")
     ap.add_argument("--cuts", type=int, default=3, help="link cuts in the fault run")
     ap.add_argument("--deadline-s", type=float, default=1.0, help="DSO dispatch deadline, s")
     ap.add_argument("--domain", type=int, default=93, help="ROS_DOMAIN_ID of the runs")
+    ap.add_argument(
+        "--long-cut-s",
+        type=float,
+        default=26.0,
+        help="one cut this long (beyond the 20 s DDS lease); 0 = skip",
+    )
     args = ap.parse_args()
     why = netns.available()
     if why is not None:
@@ -171,6 +222,7 @@ def main() -> int:
         no_netem = netns.netem_unavailable()
         delayed = None if no_netem else edge(args, root / "netem", args.domain, delay_ms=10.0)
         faults = link_faults(args, root / "faults", args.domain)
+        long = long_cut(args, root / "long", args.domain) if args.long_cut_s > 0 else None
     print(f"{'run':28} {'median ms':>10} {'p99 ms':>8} {'ticks':>6}")
     rows = [("localhost", local), ("namespaces (veth, bridge)", spaced)]
     rows += [("namespaces + 10 ms netem", delayed)] if delayed else []
@@ -183,6 +235,12 @@ def main() -> int:
         f"{faults['rejoin_max_s']:.3f} s over {faults['n_cuts']} cuts {faults['rejoin_s']} "
         f"(dispatch deadline {args.deadline_s} s)"
     )
+    if long is not None:
+        print(
+            f"rejoin after a {args.long_cut_s:.0f} s cut (beyond the lease): "
+            f"{long['rejoin_s']:.3f} s, {long['ticks_missed']} ticks missed, each marked idle "
+            "in ev.csv"
+        )
     out = {
         "tick_latency_localhost_median_ms": local["median_ms"],
         "tick_latency_localhost_p99_ms": local["p99_ms"],
@@ -197,6 +255,8 @@ def main() -> int:
         "rejoin_after_link_up_median_s": faults["rejoin_median_s"],
         "rejoin_after_link_up_max_s": faults["rejoin_max_s"],
         "n_link_cuts": faults["n_cuts"],
+        "long_cut_s": args.long_cut_s if long else None,
+        "rejoin_after_long_cut_s": long["rejoin_s"] if long else None,
         "dispatch_deadline_s": args.deadline_s,
         "n_ticks": args.ticks,
         "n_ev": 8,
