@@ -33,6 +33,12 @@ TICK_COLUMNS = (
     "ev_p_kw",
     "ev_q_kvar",
 )
+# timing.csv: one row per tick, each stamp time.monotonic() seconds (CLOCK_MONOTONIC, shared by
+# every process of the machine, so hosts' stamps compare): /clock published, every expected
+# dispatch in (or the deadline), the OPF solved, /dso/grid_state published
+TIMING_COLUMNS = ("tick", "clock_s", "gathered_s", "solved_s", "published_s", "n_ev_missing")
+# dispatch_timing.csv: when each host's dispatch of the tick reached the DSO's callback
+DISPATCH_TIMING_COLUMNS = ("tick", "host", "received_s")
 
 
 class PriceError(ValueError):

@@ -22,7 +22,9 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from dso_node.day import (
+    DISPATCH_TIMING_COLUMNS,
     TICK_COLUMNS,
+    TIMING_COLUMNS,
     DsoDay,
     PriceError,
     substation_prices,
@@ -132,14 +134,21 @@ class DsoNode(Node):
         if p["train_mode"]:
             self.create_subscription(PolicyParameters, "/lapg/policy", self._on_policy, QOS_LATCHED)
         self.run_dir = Path(p["run_dir"]) if p["run_dir"] else None
-        self.ticks_csv = None
+        self.ticks_csv = self.timing_csv = self.dispatch_timing_csv = None
         if self.run_dir is not None and not p["train_mode"]:  # train mode: no per-day files
             self.ticks_csv = CsvAppender(self.run_dir / "ticks.csv", TICK_COLUMNS)
+            self.timing_csv = CsvAppender(self.run_dir / "timing.csv", TIMING_COLUMNS)
+            self.dispatch_timing_csv = CsvAppender(
+                self.run_dir / "dispatch_timing.csv", DISPATCH_TIMING_COLUMNS
+            )
+        # (tick, host) -> time.monotonic() when its dispatch reached this node's callback
+        self.received_s: dict[tuple[int, str], float] = {}
 
     # --- callbacks --------------------------------------------------------------------------
     def _on_dispatch(self, msg: EvDispatch) -> None:
         if self.p["train_mode"] and msg.header.stamp.sec != self._stamp(int(msg.tick)).sec:
             return  # a dispatch of an earlier training episode's day: never settled
+        self.received_s.setdefault((int(msg.tick), msg.host), time.monotonic())
         self.dispatch.setdefault(int(msg.tick), {})[msg.host] = msg
 
     def _on_policy(self, msg: PolicyParameters) -> None:
@@ -213,16 +222,21 @@ class DsoNode(Node):
         start_wall = time.monotonic()
         tick_wall_s = TICK_S / self.p["real_time_factor"]
         for tick in range(n):
+            clock_s = time.monotonic()
             self._publish_clock(tick)
             wait_s = float(self.p["dispatch_deadline_s"])
             if tick == 0 and self.p["train_mode"]:
                 wait_s = max(wait_s, float(self.p["episode_start_wait_s"]))
             ev_p, ev_q, missing = self._collect_dispatch(tick, executor, wait_s)
+            gathered_s = time.monotonic()
             result = self.model.solve_tick(tick, float(prices[tick]), ev_p, ev_q)
             self.model.summary.add(tick, result, missing)
+            solved_s = time.monotonic()
             self.state_pub.publish(self._grid_state(tick, result, float(prices[tick]), missing))
+            published_s = time.monotonic()
             if self.ticks_csv is not None:
                 self.ticks_csv.write_rows(self.model.tick_rows(tick, result, ev_p, ev_q))
+            self._write_timing(tick, (clock_s, gathered_s, solved_s, published_s), missing)
             flag = "" if result.feasible else " INFEASIBLE (slack used)"
             self.get_logger().info(
                 f"tick {tick + 1}/{n} solved in {result.solve_time_ms:.2f} ms, "
@@ -307,6 +321,18 @@ class DsoNode(Node):
             np.add.at(ev_q, idx, np.asarray(msg.q_kvar))
         return ev_p, ev_q, missing
 
+    def _write_timing(self, tick: int, stamps_s: tuple[float, ...], missing: int) -> None:
+        """timing.csv and dispatch_timing.csv rows of a tick (time.monotonic() seconds)."""
+        received = {
+            h: self.received_s.pop((tick, h)) for h in self.hosts if (tick, h) in self.received_s
+        }
+        for key in [k for k in self.received_s if k[0] <= tick]:  # late or unexpected hosts
+            del self.received_s[key]
+        if self.timing_csv is None:
+            return
+        self.timing_csv.write_rows([(tick, *stamps_s, missing)])
+        self.dispatch_timing_csv.write_rows([(tick, h, s) for h, s in received.items()])
+
     def _spin_until(self, executor: SingleThreadedExecutor, wall_deadline: float) -> None:
         while (left := wall_deadline - time.monotonic()) > 0:
             executor.spin_once(timeout_sec=min(left, 0.1))
@@ -380,8 +406,9 @@ class DsoNode(Node):
         )
 
     def close(self) -> None:
-        if self.ticks_csv is not None:
-            self.ticks_csv.close()
+        for appender in (self.ticks_csv, self.timing_csv, self.dispatch_timing_csv):
+            if appender is not None:
+                appender.close()
 
 
 def main(args: list[str] | None = None) -> int:

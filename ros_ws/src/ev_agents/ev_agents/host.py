@@ -55,6 +55,18 @@ EV_COLUMNS = (
     "host",
     "policy_sha256",
 )
+# hosts/<host>.timing.csv: per settled tick, time.monotonic() seconds (shared with the DSO's
+# timing.csv on one machine) when /clock reached the callback, the policy had decided,
+# /ev/dispatch was published, /dso/grid_state reached the callback, and the tick was settled and
+# written (ev.csv, host state)
+HOST_TIMING_COLUMNS = (
+    "tick",
+    "clock_received_s",
+    "decided_s",
+    "published_s",
+    "state_received_s",
+    "settled_s",
+)
 
 
 class PolicyRefusedError(ValueError):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,7 @@ from dso_node.day import tso_price_gbp_per_kwh
 from ev_agents.dispatch import Dispatch, RewardBreakdown
 from ev_agents.host import (
     EV_COLUMNS,
+    HOST_TIMING_COLUMNS,
     EvHost,
     HostSchedule,
     PolicyRefusedError,
@@ -99,6 +101,9 @@ class EvHostNode(Node):
             (self.run_dir / "hosts").mkdir(parents=True, exist_ok=True)
             self.state_path = self.run_dir / "hosts" / f"{self.get_name()}.json"
             self.ev_csv = CsvAppender(self.run_dir / "ev.csv", EV_COLUMNS)
+            self.timing_csv = CsvAppender(
+                self.run_dir / "hosts" / f"{self.get_name()}.timing.csv", HOST_TIMING_COLUMNS
+            )
             if self.state_path.exists():
                 self._resume(json.loads(self.state_path.read_text()))
         self.generator = torch.Generator().manual_seed(int(self.scenario["seed"]))
@@ -106,6 +111,7 @@ class EvHostNode(Node):
         self.ready = False
         self.pub = None
         self.deferred: tuple[int, Time] | None = None
+        self.act_stamps_s = (np.nan, np.nan, np.nan)  # of the tick awaiting settlement
         self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
         self.create_subscription(Clock, "/clock", self._on_clock, QOS_STREAM)
         self.create_subscription(GridState, "/dso/grid_state", self._on_grid_state, QOS_STREAM)
@@ -191,6 +197,7 @@ class EvHostNode(Node):
         self._act(tick, msg.clock)
 
     def _act(self, tick: int, stamp: Time) -> None:
+        started_s = time.monotonic()
         if tick > self.host.tick:
             skipped = self.host.idle_until(tick)
             self.get_logger().warning(f"rejoined at tick {tick}: {skipped} ticks idle")
@@ -199,6 +206,7 @@ class EvHostNode(Node):
             self.pending_policy = None
             self.get_logger().info(f"tick {tick}: policy {self.policy_sha[:12]} is live")
         d = self._dispatch_for_tick(tick)
+        decided_s = time.monotonic()
         h = self.host
         out = EvDispatch(
             tick=tick,
@@ -213,6 +221,7 @@ class EvHostNode(Node):
         out.fr_scheduled_kw = d.fr_scheduled_kw
         out.energy_kwh = h.fleet_day.energy_kwh.copy()
         self.pub.publish(out)
+        self.act_stamps_s = (started_s, decided_s, time.monotonic())
 
     def _dispatch_for_tick(self, tick: int) -> Dispatch:
         """The live policy's mapped actions of this tick (a learning host samples instead)."""
@@ -227,7 +236,7 @@ class EvHostNode(Node):
         if self.host.pending is None or int(msg.tick) != self.host.tick:
             self.host.observe_grid(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
             return
-        tick = self.host.tick
+        tick, settle_s = self.host.tick, time.monotonic()
         d, rw, energy = self.host.settle(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
         self._on_settled(tick, d, rw)
         if self.run_dir is not None:
@@ -235,6 +244,8 @@ class EvHostNode(Node):
             write_json(
                 self.state_path, {**self.host.state(), "policy_path": self.policy_spec}, indent=None
             )
+            stamps = (*self.act_stamps_s, settle_s, time.monotonic())
+            self.timing_csv.write_rows([(tick, *stamps)])
         if self.deferred is not None and self.deferred[0] == self.host.tick:
             deferred_tick, stamp = self.deferred
             self.deferred = None

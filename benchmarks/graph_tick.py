@@ -1,0 +1,230 @@
+"""Benchmark: tick latency of the live ROS graph in fast pacing, and where the time goes.
+
+A tick's latency is the DSO's wall time from publishing ``/clock`` of tick t to publishing
+``/dso/grid_state`` of t: every expected host's dispatch gathered, the DistFlow OPF solved, the
+state published. Each case launches the real graph (``scripts/run``: TSO, DSO, one EV host per
+station group, real DDS on localhost in a ROS domain of its own) for one whole December day and
+reads the stamps the nodes write (``timing.csv`` and ``dispatch_timing.csv`` of the DSO,
+``hosts/<host>.timing.csv``: ``time.monotonic()``, one clock for every process of the machine).
+Tick 0 (start-up: first messages, first solve) is left out.
+
+Cases (targets from issue 10):
+
+* ``120ev_2hosts``: the 33-bus default scenario, 120 EVs on two hosts; target median ≤ 15 ms;
+* ``700ev_8hosts``: the 69-bus feeder, 700 EVs on eight hosts (the shipped 120-EV policy, shared
+  over local observations); target median ≤ 50 ms.
+
+The breakdown (median over ticks, ms) follows the critical path: ``clock_to_host`` (the last
+host to hear /clock), ``host_policy`` (observation, policy and action mapping of the slowest
+host), ``host_publish`` (building and publishing its EvDispatch), ``dispatch_to_dso`` (from the
+last host's publish to the DSO's callback), ``solve`` (the OPF and its bookkeeping) and
+``state_publish``; ``host_settle_previous`` is the slowest host's settling of tick t−1
+(rewards, ``ev.csv``, its state file), which a host does before it reads /clock of t and so
+sits inside ``clock_to_host``. DDS and serialisation together are ``clock_to_host +
+dispatch_to_dso``;
+serialisation alone is timed apart (``rclpy.serialization`` of a message of the host's size).
+
+Rerun (an idle machine; nothing else on the cores): ``.venv/bin/python benchmarks/graph_tick.py
+[--cases 120ev_2hosts,700ev_8hosts] [--day 2016-12-07]``. The TSO day-ahead of a new fleet size
+is solved once and cached. The last line printed is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "config" / "scenarios"
+POLICY = "la-dppo-ieee33-120ev-seed0.pt"
+
+
+@dataclass(frozen=True)
+class Case:
+    """One launched graph: scenario, overrides and the median target (ms)."""
+
+    scenario: str
+    sets: tuple[str, ...]
+    target_median_ms: float
+
+
+CASES = {
+    "120ev_2hosts": Case("ieee33_test_day.yaml", (), 15.0),
+    "700ev_8hosts": Case("ieee69_test_day.yaml", ("ev.n_ev=700", f"ev.policy={POLICY}"), 50.0),
+}
+
+
+def launch(case: Case, day: str, out: Path, domain: int, n_ticks: int) -> Path:
+    """Run the case's graph for the day; the run folder."""
+    env = {
+        **os.environ,
+        "ROS_DOMAIN_ID": str(domain),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+    }
+    base = (f"day={day}", f"n_ticks={n_ticks}", "run.pacing=fast")
+    sets = [a for s in (*base, *case.sets) for a in ("--set", s)]
+    cmd = [str(ROOT / "scripts" / "run"), str(SCENARIOS / case.scenario), *sets]
+    proc = subprocess.run(
+        [*cmd, "--out-dir", str(out)], env=env, capture_output=True, text=True, timeout=1800
+    )
+    if proc.returncode != 0:
+        sys.exit(
+            f"graph_tick: {case.scenario} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+        )
+    [run_dir] = [p.parent for p in out.glob("*/timing.csv")]
+    return run_dir
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def tick_breakdown(run_dir: Path) -> dict[int, dict[str, float]]:
+    """Per tick (from 1): latency and its critical-path parts, in ms."""
+    dso = {
+        int(r["tick"]): {k: float(v) for k, v in r.items() if k != "tick"}
+        for r in _rows(run_dir / "timing.csv")
+    }
+    received: dict[int, dict[str, float]] = defaultdict(dict)
+    for r in _rows(run_dir / "dispatch_timing.csv"):
+        received[int(r["tick"])][r["host"]] = float(r["received_s"])
+    hosts: dict[int, dict[str, dict[str, float]]] = defaultdict(dict)
+    for path in sorted((run_dir / "hosts").glob("*.timing.csv")):
+        name = path.name.removesuffix(".timing.csv")
+        for r in _rows(path):
+            hosts[int(r["tick"])][name] = {k: float(v) for k, v in r.items() if k != "tick"}
+    out = {}
+    for tick, d in sorted(dso.items()):
+        if tick == 0:
+            continue
+        if d["n_ev_missing"] or len(received[tick]) < len(hosts[tick]) or not hosts[tick]:
+            out[tick] = {"latency": (d["published_s"] - d["clock_s"]) * 1000.0, "missing": True}
+            continue
+        last = max(hosts[tick], key=lambda h: received[tick].get(h, np.inf))  # critical host
+        h = hosts[tick][last]
+        ms = 1000.0
+        out[tick] = {
+            "latency": (d["published_s"] - d["clock_s"]) * ms,
+            "gather": (d["gathered_s"] - d["clock_s"]) * ms,
+            "clock_to_host": (
+                max(x["clock_received_s"] for x in hosts[tick].values()) - d["clock_s"]
+            )
+            * ms,
+            "host_policy": max(x["decided_s"] - x["clock_received_s"] for x in hosts[tick].values())
+            * ms,
+            "host_publish": max(x["published_s"] - x["decided_s"] for x in hosts[tick].values())
+            * ms,
+            "dispatch_to_dso": (received[tick][last] - h["published_s"]) * ms,
+            "solve": (d["solved_s"] - d["gathered_s"]) * ms,
+            "state_publish": (d["published_s"] - d["solved_s"]) * ms,
+            # before /clock of t: the hosts settling t-1 (rewards, ev.csv, state file)
+            "host_settle_previous": max(
+                (x["settled_s"] - x["state_received_s"] for x in hosts.get(tick - 1, {}).values()),
+                default=np.nan,
+            )
+            * ms,
+        }
+    return out
+
+
+def serialise_ms(n_ev: int, repeats: int = 200) -> float:
+    """Median ms to serialise and deserialise one EvDispatch of n_ev EVs (rclpy, as DDS does)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from tsodso_msgs.msg import EvDispatch
+
+    msg = EvDispatch(tick=1, host="ev_host_cs1", policy_sha256="0" * 64)
+    msg.ev_id = [f"ev{i:04d}" for i in range(n_ev)]
+    msg.bus = [2] * n_ev
+    msg.connected = [True] * n_ev
+    for field in ("p_kw", "q_kvar", "fr_kw", "fr_scheduled_kw", "energy_kwh"):
+        setattr(msg, field, np.linspace(0.0, 1.0, n_ev))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        deserialize_message(serialize_message(msg), EvDispatch)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1000.0)
+
+
+def summarise(
+    name: str, case: Case, ticks: dict[int, dict[str, float]], n_ev: int, n_hosts: int
+) -> dict:
+    lat = np.array([t["latency"] for t in ticks.values()])
+    whole = [t for t in ticks.values() if "missing" not in t]
+    parts = {k: round(float(np.median([t[k] for t in whole])), 3) for k in whole[0] if whole}
+    return {
+        "case": name,
+        "n_ev": n_ev,
+        "n_hosts": n_hosts,
+        "ticks_timed": len(lat),
+        "ticks_with_a_host_missing": len(lat) - len(whole),
+        "median_ms": round(float(np.median(lat)), 3),
+        "p99_ms": round(float(np.percentile(lat, 99)), 3),
+        "max_ms": round(float(lat.max()), 3),
+        "target_median_ms": case.target_median_ms,
+        "meets_target": bool(np.median(lat) <= case.target_median_ms),
+        "median_parts_ms": parts,
+        "serialise_one_host_dispatch_ms": round(serialise_ms(-(-n_ev // n_hosts)), 4),
+    }
+
+
+def _in_workspace() -> None:
+    """Re-run this script under scripts/env.sh when the built messages are not importable."""
+    try:
+        import tsodso_msgs.msg  # noqa: F401
+    except ImportError:
+        if os.environ.get("TSODSO_GRAPH_TICK_REEXEC"):
+            sys.exit("graph_tick: tsodso_msgs not importable: run ./scripts/bootstrap first")
+        os.environ["TSODSO_GRAPH_TICK_REEXEC"] = "1"
+        script = f'source "{ROOT}/scripts/env.sh" && exec python "{__file__}" "$@"'
+        os.execvp("bash", ["bash", "-c", script, "graph_tick", *sys.argv[1:]])
+
+
+def main() -> int:
+    _in_workspace()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cases", default=",".join(CASES), help="comma-separated: " + ", ".join(CASES))
+    ap.add_argument("--day", default="2016-12-07", help="a December test day")
+    ap.add_argument(
+        "--ticks", type=int, default=96, help="ticks of the day (96: all; fewer to smoke-test)"
+    )
+    args = ap.parse_args()
+    results = []
+    for i, name in enumerate(c.strip() for c in args.cases.split(",")):
+        if name not in CASES:
+            sys.exit(f"graph_tick: unknown case {name!r}; choose from {', '.join(CASES)}")
+        with tempfile.TemporaryDirectory() as tmp:
+            run_dir = launch(CASES[name], args.day, Path(tmp), 93 + i, args.ticks)
+            ticks = tick_breakdown(run_dir)
+            n_hosts = len(list((run_dir / "hosts").glob("*.timing.csv")))
+            n_ev = len({r["ev_id"] for r in _rows(run_dir / "ev.csv")})
+        res = summarise(name, CASES[name], ticks, n_ev, n_hosts)
+        results.append(res)
+        print(
+            f"{name}: median {res['median_ms']:.2f} ms, p99 {res['p99_ms']:.2f} ms "
+            f"(target median <= {res['target_median_ms']:.0f} ms: "
+            f"{'met' if res['meets_target'] else 'MISSED'}); parts {res['median_parts_ms']}"
+        )
+    print(
+        json.dumps(
+            {"benchmark": "graph_tick", "day": args.day, "n_ticks": args.ticks, "cases": results}
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
