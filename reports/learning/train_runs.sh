@@ -14,8 +14,9 @@ for kv in "${@:4}"; do SETS="$SETS --set $kv"; done
 mkdir -p "$RUNS"
 cd "$ROOT"
 jobs=()
-for seed in 0 1 2; do
-  for algo in ppo la-dppo dppo; do jobs+=("$algo $seed"); done
+# LA-DPPO's seeds first, then DPPO's, then PPO's: a session cut short still has the method's
+for algo in la-dppo dppo ppo; do
+  for seed in 0 1 2; do jobs+=("$algo $seed"); done
 done
 one() {
   local algo=$1 seed=$2 dir

@@ -44,9 +44,11 @@ DAY_COLUMNS = (
 )
 
 
-def station_day(core: VectorEnvCore, method: Method, day: Any) -> tuple[list[dict], list[dict]]:
-    """Per tick and station group: prices and voltage at its bus, its summed P, Q, FR; and the
-    day's frequency rows."""
+def station_day(
+    core: VectorEnvCore, method: Method, day: Any
+) -> tuple[list[dict], list[dict], np.ndarray]:
+    """Per tick and station group: prices and voltage at its bus, its summed P, Q, FR; the
+    day's frequency rows; and every EV's delivered FR per tick ((T, n) kW per vehicle)."""
     obs, _ = core.reset_arrays(day=day)
     method.begin_day(core)
     st = core.fleet.station_index
@@ -77,7 +79,7 @@ def station_day(core: VectorEnvCore, method: Method, day: Any) -> tuple[list[dic
                     "fr_scheduled_kw": float(np.sum(d["fr_scheduled_kw"][idx])),
                 }
             )
-    return rows, day_frequency(core, day, fr)
+    return rows, day_frequency(core, day, fr), np.stack(fr)
 
 
 def plot(rows: list[dict], freq: list[dict], out: Path, title: str) -> None:
@@ -159,7 +161,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (EvaluationError, ScenarioError, ValueError) as exc:
         print(f"day_figures: {exc}", file=sys.stderr)
         return 2
-    rows, freq = station_day(env.core, method, day)
+    rows, freq, _ = station_day(env.core, method, day)
     args.out.mkdir(parents=True, exist_ok=True)
     _write(args.out / "day.csv", DAY_COLUMNS, rows)
     _write(args.out / "frequency.csv", list(freq[0]), freq)

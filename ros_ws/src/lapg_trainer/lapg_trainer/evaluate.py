@@ -36,6 +36,7 @@ import argparse
 import csv
 import datetime as dt
 import json
+import shlex
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -436,8 +437,11 @@ def run(args: argparse.Namespace, provider: DayAheadProvider | None = None) -> d
     rows = [r for r in rows if (r["method"], r["day"]) in wanted]
     summary = {
         "scenario": scenario.get("name", ""),
+        "feeder": scenario["dso"]["feeder"],
+        "n_ev": env.core.fleet.n,
+        "cohort_size": float(env.core.fleet.config.cohort_size),
         "days": [d.isoformat() for d in days],
-        "command": "scripts/evaluate " + " ".join(sys.argv[1:]),
+        "command": getattr(args, "command", "scripts/evaluate " + shlex.join(sys.argv[1:])),
         "methods": summarise(rows),
     }
     write_json(out / "summary.json", summary)
@@ -471,7 +475,9 @@ def _resume(out: Path) -> list[dict[str, Any]]:
 
 def main(argv: Sequence[str] | None = None, provider: DayAheadProvider | None = None) -> int:
     """The CLI; 0 when done, 2 on bad input (one line naming it, nothing written)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    args.command = "scripts/evaluate " + shlex.join(argv)
     torch.set_num_threads(1)
     try:
         summary = run(args, provider)

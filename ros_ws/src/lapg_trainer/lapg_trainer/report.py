@@ -146,10 +146,11 @@ def plot_rounds(summary: dict[str, Any], path: Path) -> None:
 
 
 def december_revenue(
-    runs: Sequence[dict[str, Any]], scenario: str, out: Path, progress: bool
+    runs: Sequence[dict[str, Any]], scenario: str, out: Path, progress: bool, days: str
 ) -> list[float]:
-    """Each run's cumulative December revenue (``evaluate``), its rows kept under ``out``."""
-    from .evaluate import build_parser, run
+    """Each run's cumulative revenue over the test ``days`` (``evaluate``; ``december``: all 31),
+    its rows kept under ``out``."""
+    from .evaluate import main as evaluate
 
     totals = []
     for r in runs:
@@ -157,9 +158,9 @@ def december_revenue(
         summ_path = dest / "summary.json"
         if not summ_path.is_file():
             argv = ["--scenario", scenario, "--policy", str(r["policy"]), "--out", str(dest)]
-            if not progress:
-                argv.append("--no-progress")
-            run(build_parser().parse_args(argv))
+            argv += ["--days", days, "--resume"] + ([] if progress else ["--no-progress"])
+            if evaluate(argv) != 0:
+                raise SystemExit(f"report: evaluating {r['policy']} failed")
         summ = json.loads(summ_path.read_text())
         totals.append(float(next(iter(summ["methods"].values()))["cumulative_total_gbp"]))
     return totals
@@ -171,6 +172,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", default="reports/learning")
     p.add_argument("--scenario", default="config/scenarios/ieee33_train.yaml")
     p.add_argument("--evaluate", action="store_true", help="also the December test revenue")
+    p.add_argument("--days", default="december", help="test days of --evaluate (default december)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     dirs = sorted(d for d in Path(args.runs).iterdir() if d.is_dir())
@@ -194,7 +196,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             shutil.copyfile(r["dir"] / name, keep / name)
     if args.evaluate:
         for algo, rs in groups.items():
-            per_seed = december_revenue(rs, args.scenario, out / "december", not args.no_progress)
+            per_seed = december_revenue(
+                rs, args.scenario, out / "december", not args.no_progress, args.days
+            )
             summary[algo]["test_revenue_gbp"] = float(np.mean(per_seed))
             summary[algo]["test_revenue_gbp_per_seed"] = per_seed
     doc = {"algorithms": summary, "not_finished": skipped}
