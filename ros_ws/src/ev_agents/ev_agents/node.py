@@ -26,6 +26,7 @@ from dso_node.day import tso_price_gbp_per_kwh
 from ev_agents.dispatch import Dispatch, RewardBreakdown
 from ev_agents.host import (
     EV_COLUMNS,
+    HOST_TIMING_COLUMNS,
     EvHost,
     HostSchedule,
     PolicyRefusedError,
@@ -113,6 +114,9 @@ class EvHostNode(Node):
             (self.run_dir / "hosts").mkdir(parents=True, exist_ok=True)
             self.state_path = self.run_dir / "hosts" / f"{self.get_name()}.json"
             self.ev_csv = CsvAppender(self.run_dir / "ev.csv", EV_COLUMNS)
+            self.timing_csv = CsvAppender(
+                self.run_dir / "hosts" / f"{self.get_name()}.timing.csv", HOST_TIMING_COLUMNS
+            )
             if self.state_path.exists():
                 self._resume(json.loads(self.state_path.read_text()))
         self.generator = torch.Generator().manual_seed(int(self.scenario["seed"]))
@@ -122,6 +126,7 @@ class EvHostNode(Node):
         self.deferred: tuple[int, Time] | None = None
         self.deferred_since = 0.0  # wall time of the first deferred /clock of this wait
         self.idle_run = 0  # ticks settled idle since the host last dispatched a settled tick
+        self.act_stamps_s = (np.nan, np.nan, np.nan)  # of the tick awaiting settlement
         self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
         self.create_subscription(Clock, "/clock", self._on_clock, QOS_STREAM)
         self.create_subscription(
@@ -245,6 +250,7 @@ class EvHostNode(Node):
         )
 
     def _act(self, tick: int, stamp: Time) -> None:
+        started_s = time.monotonic()
         if tick > self.host.tick:
             skipped = self.host.idle_until(tick)
             for row in skipped:
@@ -258,6 +264,7 @@ class EvHostNode(Node):
             self.pending_policy = None
             self.get_logger().info(f"tick {tick}: policy {self.policy_sha[:12]} is live")
         d = self._dispatch_for_tick(tick)
+        decided_s = time.monotonic()
         h = self.host
         out = EvDispatch(
             tick=tick,
@@ -272,6 +279,7 @@ class EvHostNode(Node):
         out.fr_scheduled_kw = d.fr_scheduled_kw
         out.energy_kwh = h.fleet_day.energy_kwh.copy()
         self.pub.publish(out)
+        self.act_stamps_s = (started_s, decided_s, time.monotonic())
 
     def _dispatch_for_tick(self, tick: int) -> Dispatch:
         """The live policy's mapped actions of this tick (a learning host samples instead)."""
@@ -290,6 +298,7 @@ class EvHostNode(Node):
             return
         if self._tick_of(msg.header.stamp.sec) != tick:
             return  # a settlement of another day (an earlier training episode)
+        settle_s = time.monotonic()
         mine = self.get_name() in msg.settled_hosts
         settled = self.host.pending is not None and mine
         if settled:
@@ -308,6 +317,9 @@ class EvHostNode(Node):
             )
         self.idle_run += not settled
         self._write(tick, d, rw, energy, settled)
+        if self.run_dir is not None:  # an idle tick has no stamps of acting
+            acted = self.act_stamps_s if settled else (np.nan, np.nan, np.nan)
+            self.timing_csv.write_rows([(tick, *acted, settle_s, time.monotonic())])
         if self.deferred is not None and self.deferred[0] < self.host.tick:
             self.deferred = None  # a /clock of a tick settled meanwhile
         if self.deferred is not None and self.deferred[0] == self.host.tick:
