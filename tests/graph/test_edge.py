@@ -4,8 +4,9 @@ Real nodes, real DDS (rmw_fastrtps_cpp), real links (veth pairs): the DSO side r
 namespace with every host in ``run.external_hosts``; each EV host runs alone
 (``scripts/launch.py --host``) in a namespace of its own, with its own run folder, as on
 another machine. Checked:
-- the day equals the same day on localhost (ticks.csv and ev.csv, every column: both hold
-  simulated time only, no wall-clock column), every tick dispatched by every host, over
+- the two-stage day (TSO and DSO in the core namespace) equals the same day on localhost
+  (ticks.csv and ev.csv, every column: both hold simulated time only, no wall-clock column;
+  every tick dispatched by every host), over
   multicast discovery (a LAN) and over a static peer list behind a router that forwards no
   multicast (the test first shows multicast does not cross it);
 - meanwhile a stray participant on a third machine publishes dispatches from an unexpected host
@@ -49,6 +50,8 @@ from edge_runs import (
 
 pytestmark = pytest.mark.graph
 STRAY = Path(__file__).with_name("stray.py")
+# The whole two-stage graph: the TSO (beside the DSO) schedules the day, the DSO buys at its LMP.
+WITH_TSO = ("--set", "tso.enabled=true", "--set", "dso.substation_price.source=tso")
 MC_PROBE = """
 import socket, struct, sys, time
 group, port = "239.255.0.1", 7399
@@ -108,12 +111,19 @@ def _multicast_crosses(topo: netns.Topology) -> bool:
 _reference: dict[str, Path] = {}
 
 
+@pytest.fixture(scope="module")
+def tso_cache(tmp_path_factory) -> Path:
+    """One day-ahead cache for the module: the TSO solves the short day once."""
+    return tmp_path_factory.mktemp("day_ahead_cache")
+
+
 def _localhost_day(tmp_path: Path, n_ticks: int) -> Path:
     """The same short day with every node on localhost (the launcher starts the hosts)."""
     key = str(n_ticks)
     if key not in _reference:
         env = env_for({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
-        argv = launch_argv("--ticks", str(n_ticks), *SHORT_DAY, out_dir=tmp_path / "local")
+        args = ("--ticks", str(n_ticks), *SHORT_DAY, *WITH_TSO)
+        argv = launch_argv(*args, out_dir=tmp_path / "local")
         p = Proc(argv, env, tmp_path / "local.log")
         try:
             assert p.wait(240) == 0, p.output[-4000:]
@@ -137,8 +147,9 @@ def _groups(n_ticks: int) -> dict[str, list[str]]:
 
 @pytest.mark.parametrize("discovery", ["multicast", "static_peers"])
 def test_hosts_in_namespaces_run_the_localhost_day_and_strays_are_rejected(
-    discovery: str, ros_domain: int, topology_of, tmp_path: Path
+    discovery: str, ros_domain: int, topology_of, tmp_path: Path, tso_cache: Path, monkeypatch
 ) -> None:
+    monkeypatch.setenv("TSODSO_CACHE_DIR", str(tso_cache))
     n_ticks = 6
     reference = _localhost_day(tmp_path, n_ticks)
     multicast = discovery == "multicast"
@@ -165,7 +176,7 @@ def test_hosts_in_namespaces_run_the_localhost_day_and_strays_are_rejected(
     stray_argv += ["--foreign-evs", ",".join(groups["ev_host_office"])]
     stray_argv += ["--foreign-bus", groups["bus_office"][0]]
     stray = Proc(topo.wrap(topo.host(2), stray_argv), stray_env, tmp_path / "stray.log")
-    args = ("--ticks", str(n_ticks), *SHORT_DAY, *extra)
+    args = ("--ticks", str(n_ticks), *SHORT_DAY, *WITH_TSO, *extra)
     run = EdgeRun(topo, args, tmp_path / discovery, env, core_args=("--verbose",))
     try:
         assert run.wait(240), "the edge run did not finish in 240 s:\n" + run.report()
@@ -204,6 +215,9 @@ def test_hosts_in_namespaces_run_the_localhost_day_and_strays_are_rejected(
     assert "rejected /ev/dispatch from host 'stray_host'" in dso_log
     for proc in (run.core, *run.hosts):
         assert "ignored a /tso/day_ahead for 2016-12-08" in proc.output, proc.output[-3000:]
+        assert "runs 2016-12-07" in proc.output  # the DSO and both hosts: another day
+    # The TSO's schedule crossed the namespaces: both hosts and the DSO ran on it.
+    assert "received the TSO day-ahead schedule for 2016-12-07" in dso_log
 
 
 def test_a_host_whose_link_goes_down_and_up_rejoins_consistently(
