@@ -5,10 +5,9 @@ namespace with every host in ``run.external_hosts``; each EV host runs alone
 (``scripts/launch.py --host``) in a namespace of its own, with its own run folder, as on
 another machine. Checked:
 - the two-stage day (TSO and DSO in the core namespace) equals the same day on localhost
-  (ticks.csv and ev.csv, every column: both hold simulated time only, no wall-clock column;
-  every tick dispatched by every host), over
-  multicast discovery (a LAN) and over a static peer list behind a router that forwards no
-  multicast (the test first shows multicast does not cross it);
+  (ticks.csv and ev.csv, every column: both hold simulated time only, no wall-clock column),
+  with every tick dispatched by every host, over multicast discovery (a LAN) and over a static
+  peer list behind a router that forwards no multicast (the test first shows it does not);
 - meanwhile a stray participant on a third machine publishes dispatches from an unexpected host
   and under an expected host's name with EVs of another group, and a /tso/day_ahead for
   another day: rejected and counted (summary.json), never settled (the day stays identical),
