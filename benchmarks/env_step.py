@@ -18,7 +18,8 @@ through both interfaces, side by side:
 
 A tick = action mapping + per-bus aggregation + DistFlow solve + rewards + next observations.
 "DSO ms" is ``TickResult.solve_time_ms`` (data update, Clarabel solve, read-out); "rest ms" is
-the step time minus that. Resets are not timed into the rate.
+the step time minus that. Resets are not timed into the rate. Memory: the process's resident
+set after each config, and its growth during it.
 
 Rerun: ``.venv/bin/python benchmarks/env_step.py`` (``--days 3``, ``--cache-dir DIR``,
 ``--only ieee33:120``, ``--tso-time-limit-s 120``). The first run solves the three day-ahead
@@ -55,10 +56,19 @@ def _actions(rng: np.random.Generator, n: int, n_ticks: int) -> np.ndarray:
     return rng.uniform(ACTION_LOW, ACTION_HIGH, size=(n_ticks, n, ACTION_DIM))
 
 
+def rss_mb() -> float:
+    """This process's resident memory now (VmRSS of /proc/self/status), MB."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
 def bench(
     feeder: str, n_ev: int, days: int, cache_dir: str | None, seed: int, tso_time_limit_s: float
 ) -> dict:
     """Time ``days`` episodes through each interface; returns the figures of one config."""
+    rss_before = rss_mb()
     sc = load_scenario(ROOT / "config" / "scenarios" / f"{feeder}_test_day.yaml")
     provider = DayAheadProvider(cache_dir=cache_dir, time_limit_s=tso_time_limit_s)
     env = TsoDsoEvEnv(
@@ -113,6 +123,10 @@ def bench(
         "dict_ticks_per_s": float(dstep.size / (dstep.sum() / 1e3)),
         "dict_step_mean_ms": float(dstep.mean()),
         "dict_rest_mean_ms": float((dstep - np.array(dict_dso_ms)).mean()),
+        # the process's memory after the config, and how much it grew while building and
+        # stepping it (configs run in order, so an earlier config's memory is in the base)
+        "rss_mb": rss_mb(),
+        "rss_growth_mb": rss_mb() - rss_before,
     }
 
 
@@ -164,7 +178,8 @@ def main() -> None:
         )
     head = (
         f"{'feeder':8} {'EVs':>5} {'ticks':>6} {'array t/s':>10} {'step ms':>8} "
-        f"{'DSO ms':>7} {'rest ms':>8} {'dict t/s':>9} {'dict rest ms':>13} {'reset ms':>9}"
+        f"{'DSO ms':>7} {'rest ms':>8} {'dict t/s':>9} {'dict rest ms':>13} {'reset ms':>9} "
+        f"{'RSS MB':>7} {'+MB':>6}"
     )
     print(head)
     print("-" * len(head))
@@ -174,7 +189,7 @@ def main() -> None:
             f"{r['array_ticks_per_s']:>10.0f} {r['array_step_mean_ms']:>8.2f} "
             f"{r['dso_solve_mean_ms']:>7.2f} {r['rest_mean_ms']:>8.2f} "
             f"{r['dict_ticks_per_s']:>9.0f} {r['dict_rest_mean_ms']:>13.2f} "
-            f"{r['reset_median_ms']:>9.1f}"
+            f"{r['reset_median_ms']:>9.1f} {r['rss_mb']:>7.0f} {r['rss_growth_mb']:>6.0f}"
         )
     base = next((r for r in rows if (r["feeder"], r["n_ev"]) == ("ieee33", 120)), None)
     if base is not None:
@@ -197,6 +212,8 @@ def main() -> None:
             "dict_rest_mean_ms",
             "array_step_mean_ms",
             "reset_median_ms",
+            "rss_mb",
+            "rss_growth_mb",
         ):
             figures[f"{tag}_{k}"] = round(r[k], 4)
         figures[f"{tag}_n_ticks_timed"] = r["n_ticks_timed"]

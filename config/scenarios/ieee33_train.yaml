@@ -55,7 +55,7 @@ train:                     # lapg_trainer; every key and its range: lapg_trainer
   seed: -1                 # -1: the scenario's seed
   days: []                 # empty: every training day (January-November)
   hidden_sizes: [400, 300] # paper
-  min_std: 0.001           # std floor: Softplus(.) + min_std
+  min_std: 0.05            # std floor: Softplus(.) + min_std (1e-3 let a seed collapse)
   actor_lr: 0.001          # paper
   critic_lr: 0.0001        # paper
   gamma: 0.99              # paper

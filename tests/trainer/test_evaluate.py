@@ -117,7 +117,7 @@ def test_ppo_policy_set_acts_as_the_trained_learner(tmp_path: Path, provider) ->
     order of EVs, loads into a host as it is, and is refused for another fleet or when altered."""
     scenario = load_scenario(SCENARIO, OVERRIDES)
     env = make_env(scenario, list(TRAIN_DAYS), provider)
-    cfg = TrainConfig.from_section(scenario["train"], 0).replace(algo="ppo", seed=2, min_std=0.05)
+    cfg = TrainConfig.from_section(scenario["train"], 0).replace(algo="ppo", seed=2, min_std=0.02)
     run = tmp_path / "policies"
     run.mkdir()
     trainer = Trainer(scenario, cfg, run, TRAIN_DAYS, env, "test", progress=False)
@@ -128,7 +128,7 @@ def test_ppo_policy_set_acts_as_the_trained_learner(tmp_path: Path, provider) ->
     want = trainer.learner.act_deterministic(obs).actions
     ids = list(env.core.agent_ids)
     policy_set = load_policy_set(path, ids[::-1], env.core.obs_layout)
-    assert policy_set.model.min_std == 0.05  # the std floor travels with the file
+    assert policy_set.model.min_std == 0.02  # the std floor travels with the file
     np.testing.assert_allclose(policy_set.act(obs[::-1]), want[::-1], atol=1e-6)
     # An EV host holding EVs 5 and 2 gets their two networks (the host's own check).
     host_policy, sha = load_checked_policy(path.name, run, [ids[5], ids[2]])

@@ -70,10 +70,11 @@ training days (never December):
   1e-3 to 0.05 (``train.min_std``, recorded in every policy file) the same seed ran 300
   iterations with steps as large (up to ~195·α) but approximate KL ≤ 0.11, entropy ~0.1–0.5
   nats instead of −3.5, and a mean training reward of 253–256 GBP over iterations 101–300
-  (the collapsed run: 261 then 36; DPPO: 265 then 275). One seed again: the defaults stay those
-  of the committed results until the nine runs are repeated with the floor
+  (the collapsed run: 261 then 36; DPPO: 265 then 275). The nine runs repeated with the floor
   (``reports/learning/train_runs.sh 800 runs/learning-800-std05 reports/learning-std05
-  train.min_std=0.05``).
+  train.min_std=0.05``): no LA-DPPO seed collapsed, and the three LA-DPPO seeds' December
+  revenues are 8,770.2, 8,772.0 and 8,770.9 GBP (DPPO seed 0: 8,771.6). So σ_min = 0.05 is
+  the default (``train.min_std``) for all three algorithms; a policy file records its own.
 * D = 10, ξ = 0.1 (ξ·D = 1: the first term of eq. condition is about the squared norm of the
   recent aggregate per agent), σ² estimated per iteration (``lapg``), S = 2 (no memory older
   than two iterations enters the aggregate). Measured on 4 training days with 12 EVs: 6σ² is
