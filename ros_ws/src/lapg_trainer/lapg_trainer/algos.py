@@ -35,7 +35,7 @@ training days (never December):
 * reward scale 1 (GBP per tick per vehicle, as the environment pays them) and per-agent
   advantage standardisation (``ppo.standardise_per_agent``: each agent, at the edge, centres
   and scales its own day's advantages). A first 120-EV run with scale 100 and raw advantages
-  learned nothing in 2,865 iterations (``reports/learning/la-dppo-seed0-partial``): the
+  learned nothing in 2,865 iterations (``reports/learning-std1e-3/la-dppo-seed0-partial``): the
   critic's targets were O(100), and one Adam step a day at the paper's critic rate of 1e-4
   moves its output by ~0.03, so its error stayed ~100 and every advantage was mostly the day's
   price level; the std collapsed (approximate KL in the thousands). With scale 1 the targets

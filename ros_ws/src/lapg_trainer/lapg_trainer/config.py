@@ -24,7 +24,7 @@ class TrainConfig:
     seed: int = 0
     days: tuple[str, ...] = ()
     hidden_sizes: tuple[int, ...] = (400, 300)
-    min_std: float = 0.05  # 1e-3 let one LA-DPPO seed of three collapse (reports/learning/)
+    min_std: float = 0.05  # 1e-3 let an LA-DPPO seed collapse (reports/learning-std1e-3/)
     actor_lr: float = 1e-3
     critic_lr: float = 1e-4
     adam_eps: float = 1e-5

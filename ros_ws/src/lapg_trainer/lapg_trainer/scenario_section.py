@@ -69,7 +69,7 @@ TRAIN_SECTION = section(
     min_std=Field(
         float,
         "σ_min: floor of the policy's std, std = Softplus(·) + σ_min (raw action units; "
-        "1e-3 let one LA-DPPO seed of three collapse, reports/learning/README.md)",
+        "1e-3 let one LA-DPPO seed of three collapse, reports/learning-std1e-3/README.md)",
         default=0.05,
         min=1e-6,
         max=0.49,
