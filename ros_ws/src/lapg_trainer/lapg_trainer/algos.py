@@ -72,9 +72,11 @@ training days (never December):
   nats instead of −3.5, and a mean training reward of 253–256 GBP over iterations 101–300
   (the collapsed run: 261 then 36; DPPO: 265 then 275). The nine runs repeated with the floor
   (``reports/learning/train_runs.sh 800 runs/learning-800-std05 reports/learning-std05
-  train.min_std=0.05``): no LA-DPPO seed collapsed, and the three LA-DPPO seeds' December
-  revenues are 8,770.2, 8,772.0 and 8,770.9 GBP (DPPO seed 0: 8,771.6). So σ_min = 0.05 is
-  the default (``train.min_std``) for all three algorithms; a policy file records its own.
+  train.min_std=0.05``): no LA-DPPO or DPPO iteration of the six runs has an approximate KL
+  above 1, and LA-DPPO's training reward over the last 100 iterations is 267.5 GBP against
+  DPPO's 268.2 (seeds 262.2–271.8). On these training-day figures σ_min = 0.05 is the default
+  (``train.min_std``) for all three algorithms; a policy file records its own. (The December
+  revenues, reported after the choice: ``reports/learning``.)
 * D = 10, ξ = 0.1 (ξ·D = 1: the first term of eq. condition is about the squared norm of the
   recent aggregate per agent), σ² estimated per iteration (``lapg``), S = 2 (no memory older
   than two iterations enters the aggregate). Measured on 4 training days with 12 EVs: 6σ² is
