@@ -138,7 +138,8 @@ def plot(rows: list[dict], freq: list[dict], out: Path, title: str) -> None:
     plt.close(fig)
 
 
-def _write(path: Path, columns: Sequence[str], rows: list[dict]) -> None:
+def write_csv(path: Path, columns: Sequence[str], rows: Sequence[dict]) -> None:
+    """rows as a CSV with these columns (keys beyond them ignored)."""
     with path.open("w", newline="") as fh:
         w = csv.DictWriter(fh, columns, lineterminator="\n", extrasaction="ignore")
         w.writeheader()
@@ -163,8 +164,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     rows, freq, _ = station_day(env.core, method, day)
     args.out.mkdir(parents=True, exist_ok=True)
-    _write(args.out / "day.csv", DAY_COLUMNS, rows)
-    _write(args.out / "frequency.csv", list(freq[0]), freq)
+    write_csv(args.out / "day.csv", DAY_COLUMNS, rows)
+    write_csv(args.out / "frequency.csv", list(freq[0]), freq)
     plot(rows, freq, args.out, f"{Path(method.name).name} on {day}")
     return 0
 

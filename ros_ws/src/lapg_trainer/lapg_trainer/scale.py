@@ -35,7 +35,6 @@ summed over the group's agents (not times the cohort; the frequency uses the coh
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from collections.abc import Sequence
@@ -50,7 +49,7 @@ from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_env.env import TsoDsoEvEnv
 
 from .compare import read_rows
-from .day_figures import station_day
+from .day_figures import station_day, write_csv
 from .evaluate import EvaluationError, load_method, parse_eval_days
 
 RULE = "rule:price_following"
@@ -158,8 +157,8 @@ def write_table(
 ) -> None:
     """revenue_big.csv, revenue_big_days.csv and revenue_big.md."""
     cols = list(dict.fromkeys(k for r in rows for k in r))
-    _write_csv(out / "revenue_big.csv", cols, rows)
-    _write_csv(out / "revenue_big_days.csv", list(days_rows[0]), days_rows)
+    write_csv(out / "revenue_big.csv", cols, rows)
+    write_csv(out / "revenue_big_days.csv", list(days_rows[0]), days_rows)
     lines = [
         "| feeder | EVs | days | FR | active (P) | reactive (Q) | penalty | total | "
         "paper FR | paper P | paper Q | paper total |",
@@ -178,13 +177,6 @@ def write_table(
     lines.append("")
     lines.append("GBP per day (mean over the days); cumulative totals in revenue_big.csv.")
     (out / "revenue_big.md").write_text("\n".join(lines) + "\n")
-
-
-def _write_csv(path: Path, columns: Sequence[str], rows: Sequence[dict[str, Any]]) -> None:
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
-        w.writeheader()
-        w.writerows(rows)
 
 
 def critical_traces(
@@ -351,12 +343,12 @@ def day_figures(
     title = f"{scenario['dso']['feeder']}, {n_ev} EVs, {day}"
     plot_day({names[k]: v for k, v in rows.items()}, names["with"], out, title)
     plot_freq(traces, {names[k]: v for k, v in freq.items()}, period, ev_mw, gen_mw, out, title)
-    _write_csv(
+    write_csv(
         out / "big_day.csv",
         ["method", *rows["with"][0]],
         [{"method": k, **r} for k, rs in rows.items() for r in rs],
     )
-    _write_csv(
+    write_csv(
         out / "big_frequency.csv",
         ["method", *freq["with"][0]],
         [{"method": k, **r} for k, rs in freq.items() for r in rs],
