@@ -263,26 +263,37 @@ def test_unwritable_cache_keeps_the_schedule(scenario: dict, tmp_path: Path, cap
     env.core.step_arrays(np.zeros((N_EV, 3)))  # the solved schedule is used all the same
 
 
-def test_live_host_matches_the_environment(scenario: dict, provider: DayAheadProvider) -> None:
+@pytest.mark.parametrize("fr_delivery", ["priced", "firm"])
+def test_live_host_matches_the_environment(
+    scenario: dict, provider: DayAheadProvider, fr_delivery: str
+) -> None:
     """The EV host node's core sees, does and earns exactly what the environment does, so a
-    policy trained offline behaves the same in the live graph."""
+    policy trained offline behaves the same in the live graph; with firm FR both hold R̂."""
     from ev_agents.host import EvHost, HostSchedule
     from ev_agents.network import ActorCritic
 
-    env = make_env(scenario, provider)
+    ev = {**scenario["ev"], "n_ev": N_EV, "fr_delivery": fr_delivery}
+    env = make_env({**scenario, "ev": ev}, provider)
     core = env.core
     obs, _ = core.reset_arrays(day=DAYS[0])
-    live = {**scenario, "day": DAYS[0], "ev": {**scenario["ev"], "n_ev": N_EV}}
+    live = {**scenario, "day": DAYS[0], "ev": ev}
     host = EvHost(live, [], "test_host")
     assert host.ev_ids == list(core.agent_ids)
-    host.schedule = HostSchedule(core.schedule.fr_price_gbp_per_kw_h, core.schedule.fr_scheduled_kw)
+    host.set_schedule(
+        HostSchedule(core.schedule.fr_price_gbp_per_kw_h, core.schedule.fr_scheduled_kw)
+    )
+    assert (host.fleet_day.firm is None) == (fr_delivery == "priced")
     host.start(float(core.schedule.substation_price_gbp_per_kwh[0]))
     policy = ActorCritic(seed=11)
-    for _ in range(N_TICKS):
+    for t in range(N_TICKS):
         np.testing.assert_allclose(host.observations(), obs, rtol=0, atol=1e-12)
         d = host.act(policy)
         obs, rewards, _, info = core.step_arrays(policy.act(obs, deterministic=True))
         np.testing.assert_allclose(d.p_kw, info["dispatch"]["p_kw"], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(d.fr_kw, info["dispatch"]["fr_kw"], rtol=0, atol=1e-12)
+        if fr_delivery == "firm":
+            held = core.fleet_day.firm.reserve_kw[t] * info["dispatch"]["connected"]
+            np.testing.assert_allclose(info["dispatch"]["fr_kw"], held, rtol=0, atol=1e-9)
         res = core.last_result
         _, rw, _ = host.settle(res.p_lmp_gbp_per_kwh, res.q_lmp_gbp_per_kvarh)
         np.testing.assert_allclose(rw.total_gbp, rewards, rtol=0, atol=1e-12)

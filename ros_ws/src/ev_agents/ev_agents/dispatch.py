@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ev_agents.firm_reserve import FirmReserve, firm_reserve, power_bounds_kw
 from tsodso_core.clock import TICK_H
 from tsodso_core.fleet import DayPlan, EvLimits
 
@@ -107,12 +108,16 @@ def map_actions(
     departure_target_kwh: np.ndarray,
     limits: EvLimits,
     period_h: float = TICK_H,
+    firm: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> Dispatch:
     """Map raw actions (n, 3) to feasible P, Q, R (module docstring; eqs. action, tran_meesc/d).
 
     ``ticks_to_departure`` is k (plugged-in ticks left before the next deadline — a departure
     or, for home EVs, the end of the day — inf if none) and ``departure_target_kwh`` the energy
     due then (``DayPlan.pending_target_kwh[t]``).
+    ``firm`` = (R̂, E_lo, E_hi) of ``FirmReserve.next_bounds`` (firm FR, ``firm_reserve``):
+    R = min(R̂, P_ceil − P_floor) whatever a_fr is, and P is also clipped so that the next
+    energy stays in [E_lo, E_hi] (the energy bounds and the departure guarantee come first).
     """
     n = limits.n
     a = clip_actions(actions, n)
@@ -145,11 +150,26 @@ def map_actions(
     p_dep = np.where(gap > 0.0, gap / (eta * dt), gap * eta / dt)
     p_dep = np.minimum(p_dep, p_ceil)
     r_used = np.where(conn, r_sched, 0.0)
-    r = np.minimum(a_fr * r_used, p_ceil - p_floor)
+    p_hi = p_ceil
+    if firm is None:
+        r = np.minimum(a_fr * r_used, p_ceil - p_floor)
+    else:
+        r_firm = _as_vector(firm[0], n, "firm reserve")
+        r = np.minimum(np.where(conn, r_firm, 0.0), p_ceil - p_floor)
     p_raw = np.where(a_p >= 0.0, a_p * pmax, a_p * (pmax - r))
     p_raw = np.minimum(np.maximum(p_raw, r - pmax), pmax)
     p_lo = np.maximum(r + p_floor, p_dep)
-    p = np.minimum(np.maximum(p_raw, p_lo), p_ceil)
+    if firm is not None:
+        corr_lo, corr_hi = power_bounds_kw(
+            e,
+            _as_vector(firm[1], n, "corridor low"),
+            _as_vector(firm[2], n, "corridor high"),
+            limits,
+            dt,
+        )
+        p_lo = np.minimum(np.maximum(p_lo, corr_lo), p_ceil)
+        p_hi = np.maximum(np.minimum(p_ceil, corr_hi), p_lo)
+    p = np.minimum(np.maximum(p_raw, p_lo), p_hi)
     q = a_q * np.sqrt(np.maximum(smax * smax - p * p, 0.0))
 
     p = np.where(conn, p, 0.0)
@@ -247,6 +267,7 @@ class FleetDay:
         self.limits = limits
         self.plan = plan
         self.period_h = period_h
+        self.firm: FirmReserve | None = None  # set by hold_firm (firm FR, ``firm_reserve``)
         self.tick = 0
         self.energy_kwh = plan.e_init_kwh.astype(float).copy()
         self.energy_at_departure_kwh = np.full(plan.n, np.nan)
@@ -279,10 +300,27 @@ class FleetDay:
             "energy_needed_kwh": needed,
         }
 
+    def hold_firm(self, fr_scheduled_kw: np.ndarray, n_ticks: int) -> FirmReserve:
+        """Firm FR from the current tick on: R̂ of R̃ (n_ticks, n) and its corridor, then held."""
+        self._check_running()
+        self.firm = firm_reserve(
+            self.limits,
+            self.plan,
+            fr_scheduled_kw,
+            self.tick,
+            self.energy_kwh,
+            min(n_ticks, self.plan.n_ticks),
+            self.period_h,
+        )
+        return self.firm
+
     def dispatch(self, actions: np.ndarray, fr_scheduled_kw: np.ndarray | float) -> Dispatch:
         """Map the actions of the current tick (no state change)."""
         self._check_running()
         t = self.tick
+        firm = None
+        if self.firm is not None and t < self.firm.reserve_kw.shape[0]:
+            firm = self.firm.next_bounds(t)
         return map_actions(
             actions,
             self.energy_kwh,
@@ -292,6 +330,7 @@ class FleetDay:
             self.plan.pending_target_kwh[t],
             self.limits,
             self.period_h,
+            firm,
         )
 
     def advance(self, dispatch: Dispatch) -> np.ndarray:

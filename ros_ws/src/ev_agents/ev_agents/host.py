@@ -191,6 +191,12 @@ class EvHost:
     def n(self) -> int:
         return len(self.idx)
 
+    def set_schedule(self, schedule: HostSchedule) -> None:
+        """Take the TSO's day-ahead signals; with ``ev.fr_delivery: firm`` hold R̃ from now on."""
+        self.schedule = schedule
+        if self.scenario["ev"].get("fr_delivery", "priced") == "firm" and not self.fleet_day.done:
+            self.fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks)
+
     @property
     def tick(self) -> int:
         return self.fleet_day.tick

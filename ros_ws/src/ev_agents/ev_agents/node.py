@@ -168,12 +168,14 @@ class EvHostNode(Node):
                 throttle_duration_sec=10.0,
             )
             return
-        self.host.schedule = HostSchedule.from_message(
-            list(msg.ev_agent_ids),
-            int(msg.n_periods),
-            msg.fr_price_gbp_per_mw_h,
-            msg.ev_reserve_kw,
-            self.host.ev_ids,
+        self.host.set_schedule(
+            HostSchedule.from_message(
+                list(msg.ev_agent_ids),
+                int(msg.n_periods),
+                msg.fr_price_gbp_per_mw_h,
+                msg.ev_reserve_kw,
+                self.host.ev_ids,
+            )
         )
         prices = tso_price_gbp_per_kwh(
             np.asarray(msg.lmp_gbp_per_mwh),

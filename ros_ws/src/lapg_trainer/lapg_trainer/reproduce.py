@@ -12,8 +12,9 @@ finished is kept):
    this 2-core machine).
 2. ``evaluation`` (Fig. reward c, Figs. ev_schedule and f_v_profile): the oracle, ADMM and the
    two rules on the test days, one table and figure with the trained policies
-   (``lapg_trainer.compare``), and one day's figures of the shipped policy and of the oracle
-   (``lapg_trainer.day_figures``).
+   (``lapg_trainer.compare``), the shipped policy, the oracle and the price-following rule
+   again with firm FR (``ev.fr_delivery=firm``, not in ``--quick``), and one day's figures of
+   the shipped policy and of the oracle (``lapg_trainer.day_figures``).
 3. ``scale`` (Table revenue_big, Figs. big_sum, big_cs, big_freq): the shipped 120-EV policy on
    the 33-bus feeder and, shared by every EV, on the 69-bus feeder with 500, 600 and 700 EVs,
    the oracle on one day for the transfer, then ``lapg_trainer.scale``.
@@ -217,6 +218,15 @@ def evaluation(plan: Plan) -> Path:
             str(out),
         ],
     )
+    if not plan.quick:  # firm FR (ev_agents.firm_reserve): the frequency with R̃ an obligation
+        _evaluate(
+            plan,
+            out / "firm",
+            f"{plan.policy},oracle,rule:price_following",
+            plan.test_days,
+            "--set",
+            "ev.fr_delivery=firm",
+        )
     for policy in (plan.policy, "oracle"):
         dest = out / f"day-{plan.figure_day}-{Path(policy).stem}"
         if not (dest / "f_v_profile.png").is_file():

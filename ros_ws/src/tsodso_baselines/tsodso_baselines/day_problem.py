@@ -56,6 +56,9 @@ class EvDay:
     kappa_gbp_per_kw_h: float
     bus_index: np.ndarray  # (n,) feeder bus index of each EV
     n_ticks: int
+    #: R̂ (T, n) of firm FR (``ev_agents.firm_reserve``): the reserve every EV must hold; None
+    #: when FR is priced (the paper's reward: any R in [0, R̃])
+    fr_firm_kw: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -72,6 +75,7 @@ class EvDay:
             self.kappa_gbp_per_kw_h,
             self.bus_index[idx],
             self.n_ticks,
+            None if self.fr_firm_kw is None else self.fr_firm_kw[:, idx],
         )
 
 
@@ -133,6 +137,7 @@ class EvBlock:
     P ≤ (Ē − E_t)/(ηΔt); E_{t+1} = E_t + (ηP^c − P^d/η)Δt − E^rd_t (eq. ev storage soc);
     E̲ ≤ E ≤ Ē; and with k = ticks to the next deadline, E_{t+1} ≥ E* − (k − 1)P̄ηΔt (the
     departure guarantee of ``map_actions``: exactly the schedules that meet every target).
+    With firm FR (``EvDay.fr_firm_kw``) also R = R̂.
     """
 
     def __init__(self, ev: EvDay) -> None:
@@ -170,6 +175,8 @@ class EvBlock:
                 axis=0,
             ),
         ]
+        if ev.fr_firm_kw is not None:  # firm FR: hold R̂ exactly (it is deliverable)
+            cons.append(self.r == np.minimum(ev.fr_firm_kw[:T] * a, r_sched))
         ttd = plan.ticks_to_departure[:T]
         due = np.isfinite(ttd) & (a > 0)
         if due.any():

@@ -41,6 +41,7 @@ def ev_day_of(core: VectorEnvCore) -> EvDay:
         kappa_gbp_per_kw_h=core.kappa_gbp_per_kw_h,
         bus_index=core.bus_index,
         n_ticks=core.n_ticks,
+        fr_firm_kw=None if core.fleet_day.firm is None else core.fleet_day.firm.reserve_kw,
     )
 
 

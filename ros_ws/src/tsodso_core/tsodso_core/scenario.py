@@ -96,6 +96,14 @@ SCHEMA: dict[str, Field] = {
             default=0.05,
             min=0.0,
         ),
+        fr_delivery=Field(
+            str,
+            "priced: an FR shortfall costs κ (the paper's reward); firm: every EV holds the TSO's "
+            "R̃ wherever its energy allows and keeps its energy where it can go on holding it "
+            "(real-time TSO-FR coordination, ev_agents.firm_reserve)",
+            default="priced",
+            choices=("priced", "firm"),
+        ),
     ),
     "run": section(
         "how the graph runs",

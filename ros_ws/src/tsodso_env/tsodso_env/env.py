@@ -67,6 +67,7 @@ from ev_agents.dispatch import (
     RewardBreakdown,
     reward,
 )
+from ev_agents.firm_reserve import FR_DELIVERY_MODES
 from ev_agents.observation import OBS_BOUNDS, OBS_LAYOUT, observe
 from tso_node.schedules import DayAheadProvider, DayInfeasibleError, DaySchedule
 from tsodso_core.clock import TICK_H, TICKS_PER_DAY
@@ -183,6 +184,11 @@ class VectorEnvCore:
         self.obs_layout = tuple(obs_layout)
         self.substation_price = substation_price
         self.n_ticks = int(scenario["n_ticks"])
+        self.fr_delivery = str((scenario.get("ev") or {}).get("fr_delivery", "priced"))
+        if self.fr_delivery not in FR_DELIVERY_MODES:
+            raise EnvConfigError(
+                f"ev.fr_delivery {self.fr_delivery!r} is unknown: use one of {FR_DELIVERY_MODES}"
+            )
         if not 1 <= self.n_ticks <= TICKS_PER_DAY:
             raise EnvConfigError(f"n_ticks = {self.n_ticks} must be in 1..{TICKS_PER_DAY}")
         self.days = self._check_days(days)
@@ -307,6 +313,8 @@ class VectorEnvCore:
         self._price = schedule.substation_price_gbp_per_kwh if price is None else price
         self.day, self.schedule, self.dso = day, schedule, dso
         self.fleet_day = FleetDay(self.fleet.limits, plan)
+        if self.fr_delivery == "firm":
+            self.fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks)
         base = dso.solve_tick(0, float(self._price[0]))
         self._lmp_p = base.p_lmp_gbp_per_kwh[self.bus_index]
         self._lmp_q = base.q_lmp_gbp_per_kvarh[self.bus_index]

@@ -1,0 +1,310 @@
+"""Firm FR: the EVs hold the TSO's R̃ in real time wherever their energies allow it.
+
+With the paper's reward (eq. reward dso) an FR shortfall is priced, not forbidden: the term
+−κ(R̃ − R) lets an EV give up reserve when energy arbitrage pays more, and an EV that filled or
+emptied its battery earlier cannot hold R̃ later (``dispatch`` step 3: R ≤ P_ceil − P_floor).
+The TSO's frequency security (eq. tso nadir) is planned with the whole R̃, so every such
+shortfall takes the post-fault nadir below its limit. Real-time TSO-FR coordination makes the
+reserve an obligation instead (``ev.fr_delivery: firm``), as a balancing-service contract does:
+
+1. ``deliverable_reserve_kw``: at the start of the day (or when R̃ arrives), the largest reserve
+   schedule R̂ ≤ R̃ the EVs can hold over the rest of the day, from their real energies and
+   plans, with every departure target met: max Σ R̂ under the dispatch physics (``dispatch``
+   steps 2–6), one LP, and a small MILP for any EV whose LP optimum needs simultaneous charge
+   and discharge. R̂ = R̃ except where R̃ itself cannot be held: the TSO's EV model has no
+   energy-backed reserve row and relaxes the charge/discharge binary (``tso_node.fcuc``).
+2. ``energy_corridor``: the energies [E_lo(t), E_hi(t)] from which R̂ can still be held for the
+   rest of the day with every target met (a backward recursion of intervals: the system is one
+   battery per EV and the reachable next energies are an interval whose ends grow with E).
+3. ``dispatch.map_actions`` then holds R = R̂(t) whatever a_fr is, and clips P so that the next
+   energy stays in the corridor; the policy's a_p and a_q act inside what is left.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tsodso_core.clock import TICK_H
+from tsodso_core.fleet import DayPlan, EvLimits
+
+ENERGY_TOL_KWH = 1e-6  # as ``dispatch.ENERGY_TOL_KWH``: rounding accepted outside a bound
+
+#: R̂ is lowered by this (kW) below the LP's optimum, so that solver tolerance never leaves an
+#: EV's start outside its corridor
+SLACK_KW = 1e-4
+#: a tiny price on charging (per kW and tick, against 1 per kW of reserve and tick), so that no
+#: power is drawn for nothing
+THROUGHPUT_PRICE = 1e-6
+#: the price on discharging, per kW and tick. Discharging only helps the reserve by making room
+#: for charging later (at most 1/η² ≈ 1.2 kW of reserve per kW discharged), while "burning"
+#: energy by charging and discharging at once, which the LP allows and no net power P can do,
+#: takes about 1/(1 − η²) ≈ 7 kW of discharge per kW of reserve it fakes: at 0.5 the first
+#: pays and the second does not, so the LP's optimum is nearly always one a dispatch can follow
+#: (the exact check and the MILP catch the rest)
+DISCHARGE_PRICE = 0.5
+
+#: per-EV MILP limits (SCIP): relative gap and seconds; an incumbent stopped by them is still
+#: a schedule the EV can hold, only possibly a little less than the most it could
+MILP_GAP = 1e-3
+MILP_TIME_LIMIT_S = 2.0
+
+FR_DELIVERY_MODES = ("priced", "firm")
+
+
+@dataclass(frozen=True)
+class FirmReserve:
+    """The firm plan of a set of EVs from ``start_tick``: R̂ (T, n) and the corridor (T + 1, n)."""
+
+    start_tick: int
+    reserve_kw: np.ndarray  # R̂ per tick and EV (rows before start_tick are 0)
+    e_lo_kwh: np.ndarray  # lowest energy at the start of each tick that keeps R̂ deliverable
+    e_hi_kwh: np.ndarray  # highest such energy
+
+    def next_bounds(self, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(R̂ at t, E_lo at t + 1, E_hi at t + 1): what ``map_actions`` holds at tick t."""
+        return self.reserve_kw[t], self.e_lo_kwh[t + 1], self.e_hi_kwh[t + 1]
+
+
+def _need_next_kwh(plan: DayPlan, limits: EvLimits, t: int, dt: float) -> np.ndarray:
+    """E_{t+1} ≥ E* − (k − 1)P̄ηΔt, the departure guarantee of ``map_actions``; −inf if none."""
+    ttd = plan.ticks_to_departure[t]
+    due = np.isfinite(ttd) & plan.connected[t]
+    need = plan.pending_target_kwh[t] - (ttd - 1.0) * limits.p_max_kw * limits.efficiency * dt
+    return np.where(due, need, -np.inf)
+
+
+def _max_reserve(
+    limits: EvLimits,
+    plan: DayPlan,
+    r_cap_kw: np.ndarray,
+    start_tick: int,
+    energy_kwh: np.ndarray,
+    period_h: float,
+    exact: bool,
+    discharge_price: float | None = None,
+) -> np.ndarray:
+    """max Σ R ≤ ``r_cap_kw`` (T, n) over the ticks from ``start_tick``, under the dispatch bounds.
+
+    ``exact``: a binary per tick forbids simultaneous charge and discharge (SCIP); without it
+    (Clarabel LP) the optimum may "burn" energy that way, which no net power P can do, and so
+    overstate the reserve a full battery can hold.
+    """
+    import cvxpy as cp  # here, so that mapping actions does not load the solver
+
+    n = limits.n
+    T = r_cap_kw.shape[0]
+    sl = slice(start_tick, start_tick + T)
+    a = plan.connected[sl].astype(float)
+    pmax, eta, dt = limits.p_max_kw[None, :], limits.efficiency[None, :], period_h
+    pc = cp.Variable((T, n), nonneg=True)
+    pd = cp.Variable((T, n), nonneg=True)
+    r = cp.Variable((T, n), nonneg=True)
+    e = cp.Variable((T + 1, n))
+    p, e_now = pc - pd, e[:-1]
+    cons = [
+        pc <= pmax * a,
+        pd <= pmax * a,
+        r <= r_cap_kw,
+        p - r >= -pmax,
+        p - r >= cp.multiply(limits.e_min_kwh[None, :] - e_now, eta / dt),
+        p <= cp.multiply(limits.e_max_kwh[None, :] - e_now, 1.0 / (eta * dt)),
+        e[0] == np.asarray(energy_kwh, dtype=float),
+        e[1:]
+        == e_now
+        + dt * (cp.multiply(pc, eta) - cp.multiply(pd, 1.0 / eta))
+        - plan.travel_energy_kwh[sl],
+        e >= np.broadcast_to(limits.e_min_kwh, (T + 1, n)),
+        e <= np.broadcast_to(limits.e_max_kwh, (T + 1, n)),
+    ]
+    if exact:
+        z = cp.Variable((T, n), boolean=True)  # 1: charging
+        cons += [pc <= cp.multiply(pmax, z), pd <= cp.multiply(pmax, 1 - z)]
+    need = np.stack([_need_next_kwh(plan, limits, t, dt) for t in range(sl.start, sl.stop)])
+    tt, ii = np.nonzero(np.isfinite(need))
+    if tt.size:
+        cons.append(cp.vec(e[1:], order="C")[tt * n + ii] >= need[tt, ii])
+    price_d = DISCHARGE_PRICE if discharge_price is None else discharge_price
+    objective = cp.sum(r) - THROUGHPUT_PRICE * cp.sum(pc) - price_d * cp.sum(pd)
+    prob = cp.Problem(cp.Maximize(objective), cons)
+    if exact:  # any incumbent is exact (so held); the limits bound the search, not the physics
+        prob.solve(
+            solver=cp.SCIP,
+            scip_params={"limits/time": MILP_TIME_LIMIT_S, "limits/gap": MILP_GAP},
+        )
+    else:
+        prob.solve(solver=cp.CLARABEL)
+    if r.value is None:
+        raise RuntimeError(
+            f"the deliverable-reserve program ended {prob.status}: the day plan cannot meet "
+            "its departure targets from these energies (it should by construction; check the "
+            "state)"
+        )
+    return np.clip(r.value - SLACK_KW, 0.0, r_cap_kw)
+
+
+def _outside_corridor(
+    limits: EvLimits,
+    plan: DayPlan,
+    reserve_kw: np.ndarray,
+    start_tick: int,
+    energy_kwh: np.ndarray,
+    n_ticks: int,
+    period_h: float,
+) -> np.ndarray:
+    """Bool (n,): EVs that cannot hold ``reserve_kw`` from their energy (an empty corridor)."""
+    lo, hi = energy_corridor(limits, plan, reserve_kw, start_tick, n_ticks, period_h)
+    e = np.asarray(energy_kwh, dtype=float)
+    empty = (lo[start_tick:] > hi[start_tick:] + ENERGY_TOL_KWH).any(axis=0)
+    return empty | (e < lo[start_tick] - ENERGY_TOL_KWH) | (e > hi[start_tick] + ENERGY_TOL_KWH)
+
+
+def deliverable_reserve_kw(
+    limits: EvLimits,
+    plan: DayPlan,
+    fr_scheduled_kw: np.ndarray,
+    start_tick: int,
+    energy_kwh: np.ndarray,
+    n_ticks: int,
+    period_h: float = TICK_H,
+) -> np.ndarray:
+    """R̂ (n_ticks, n): the most reserve ≤ R̃ the EVs can hold from ``start_tick`` on (step 1).
+
+    Per EV (they are independent), max Σ R under the bounds of ``map_actions``: P^c, P^d ≤
+    P̄·A; R ≤ R̃·A; P − R ≥ −P̄; P − R ≥ (E̲ − E)η/Δt; P ≤ (Ē − E)/(ηΔt);
+    E_{t+1} = E + (ηP^c − P^d/η)Δt − E^rd; E̲ ≤ E ≤ Ē; the departure guarantee. First one LP
+    over all EVs; the EVs whose LP optimum cannot be held with one net power per tick (the
+    exact check of ``energy_corridor``) are solved again with charge and discharge exclusive
+    (a small MILP each). Rows before ``start_tick`` are 0.
+    """
+    n = limits.n
+    r_sched = np.asarray(fr_scheduled_kw, dtype=float)[:n_ticks]
+    if r_sched.shape != (n_ticks, n):
+        raise ValueError(f"fr_scheduled_kw must have shape ({n_ticks}, {n}), got {r_sched.shape}")
+    out = np.zeros((n_ticks, n))
+    if n_ticks <= start_tick or n == 0:
+        return out
+    sl = slice(start_tick, n_ticks)
+    cap = np.maximum(r_sched[sl], 0.0) * plan.connected[sl]
+    if not cap.any():
+        return out
+    e = np.asarray(energy_kwh, dtype=float)
+    out[sl] = _max_reserve(limits, plan, cap, start_tick, e, period_h, exact=False)
+    for i in np.flatnonzero(_outside_corridor(limits, plan, out, start_tick, e, n_ticks, period_h)):
+        lim_i, plan_i = limits.select([i]), plan.select([i])
+        out[sl, i] = _max_reserve(
+            lim_i, plan_i, cap[:, [i]], start_tick, e[[i]], period_h, exact=True
+        )[:, 0]
+    return out
+
+
+def _h_kwh(p_kw: np.ndarray, eta: np.ndarray, dt: float) -> np.ndarray:
+    """Energy gained in a tick at net power P (concave: η when charging, 1/η when discharging)."""
+    return np.where(p_kw >= 0.0, eta * p_kw * dt, p_kw * dt / eta)
+
+
+def _corridor_step(
+    g_lo: np.ndarray,
+    g_hi: np.ndarray,
+    r: np.ndarray,
+    conn: np.ndarray,
+    travel: np.ndarray,
+    limits: EvLimits,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The energies at t from which some P holds R = r and lands E_{t+1} in [g_lo, g_hi].
+
+    Plugged in, P must lie in [max(r − P̄, r + (E̲ − E)η/Δt), min(P̄, (Ē − E)/(ηΔt))]; the next
+    energy E + h(P) then spans [lo_next(E), hi_next(E)], both nondecreasing in E:
+    hi_next = min(E + ηP̄Δt, Ē); lo_next = max(E + h(r − P̄), next_b(E)) with next_b = E_k :=
+    E̲ + rΔt/η for E ≥ E_k and E(1 − η²) + ηrΔt + η²E̲ below it. Away: E_{t+1} = E − E^rd.
+    """
+    pmax, eta = limits.p_max_kw, limits.efficiency
+    emin, emax = limits.e_min_kwh, limits.e_max_kwh
+    inf = np.inf
+    # away: the trip's energy only
+    lo_away, hi_away = g_lo + travel, g_hi + travel
+    # plugged in: a P range exists ...
+    lo = np.maximum(emin, emin + (r - pmax) * dt / eta)
+    hi = np.minimum(emax, emax - (r - pmax) * eta * dt)
+    one_minus = 1.0 - eta * eta
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = np.where(one_minus > 0, (emax - r * eta * dt - emin * eta * eta) / one_minus, inf)
+    hi = np.minimum(hi, cross)
+    hi = np.where(r - pmax > pmax, -inf, hi)  # R > 2P̄ cannot be held at all
+    # ... and reaches g_lo with full charging ...
+    lo = np.maximum(lo, g_lo - eta * pmax * dt)
+    hi = np.where(emax >= g_lo - ENERGY_TOL_KWH, hi, -inf)
+    # ... and stays below g_hi with the least power allowed
+    hi = np.minimum(hi, g_hi - _h_kwh(r - pmax, eta, dt))
+    e_k = emin + r * dt / eta
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.where(one_minus > 0, (g_hi - eta * r * dt - eta * eta * emin) / one_minus, -inf)
+    hi = np.where(e_k <= g_hi, hi, np.minimum(hi, x))
+    lo = np.where(conn, lo, np.maximum(emin, lo_away))
+    hi = np.where(conn, hi, np.minimum(emax, hi_away))
+    return lo, hi
+
+
+def energy_corridor(
+    limits: EvLimits,
+    plan: DayPlan,
+    reserve_kw: np.ndarray,
+    start_tick: int,
+    n_ticks: int,
+    period_h: float = TICK_H,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(E_lo, E_hi), (n_ticks + 1, n) kWh: energies that keep ``reserve_kw`` deliverable (step 2).
+
+    Row t bounds the energy at the start of tick t; row n_ticks is [E̲, Ē]. The departure
+    guarantee of every tick is part of it. Rows before ``start_tick`` are [E̲, Ē]. An empty row
+    (lo > hi) means R̂ cannot be held from any energy at that tick.
+    """
+    n = limits.n
+    lo = np.tile(limits.e_min_kwh.astype(float), (n_ticks + 1, 1))
+    hi = np.tile(limits.e_max_kwh.astype(float), (n_ticks + 1, 1))
+    r_all = np.asarray(reserve_kw, dtype=float)
+    if r_all.shape != (n_ticks, n):
+        raise ValueError(f"reserve_kw must have shape ({n_ticks}, {n}), got {r_all.shape}")
+    for t in range(n_ticks - 1, start_tick - 1, -1):
+        conn = plan.connected[t]
+        g_lo = np.maximum(lo[t + 1], _need_next_kwh(plan, limits, t, period_h))
+        r = np.where(conn, r_all[t], 0.0)
+        lo[t], hi[t] = _corridor_step(
+            g_lo, hi[t + 1], r, conn, plan.travel_energy_kwh[t], limits, period_h
+        )
+    return lo, hi
+
+
+def firm_reserve(
+    limits: EvLimits,
+    plan: DayPlan,
+    fr_scheduled_kw: np.ndarray,
+    start_tick: int,
+    energy_kwh: np.ndarray,
+    n_ticks: int,
+    period_h: float = TICK_H,
+) -> FirmReserve:
+    """R̂ and its corridor for the EVs of ``plan`` from ``start_tick`` at energies ``energy_kwh``."""
+    r_hat = deliverable_reserve_kw(
+        limits, plan, fr_scheduled_kw, start_tick, energy_kwh, n_ticks, period_h
+    )
+    lo, hi = energy_corridor(limits, plan, r_hat, start_tick, n_ticks, period_h)
+    return FirmReserve(start_tick, r_hat, lo, hi)
+
+
+def power_bounds_kw(
+    energy_kwh: np.ndarray,
+    e_next_lo_kwh: np.ndarray,
+    e_next_hi_kwh: np.ndarray,
+    limits: EvLimits,
+    period_h: float = TICK_H,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The net powers P (kW) that take E into [e_next_lo, e_next_hi] in one plugged-in tick."""
+    eta = limits.efficiency
+
+    def inverse(gain_kwh: np.ndarray) -> np.ndarray:  # h^-1
+        return np.where(gain_kwh >= 0.0, gain_kwh / (eta * period_h), gain_kwh * eta / period_h)
+
+    return inverse(e_next_lo_kwh - energy_kwh), inverse(e_next_hi_kwh - energy_kwh)
