@@ -87,16 +87,19 @@ def test_r_hat_is_at_least_what_any_policy_held(stations, fleet_cfgs, seed):
     assert r_hat.sum() >= witness.sum() - 1e-4 * witness.size
 
 
-def test_a_full_battery_cannot_hold_more_than_p_max(stations, fleet_cfgs):
-    """R̃ > P̄ can only be held while charging: an EV that starts full gets R̂ ≤ P̄ until it has
-    room, although the convex relaxation (charging and discharging at once) would promise more."""
+def _full_fleet(stations, fleet_cfgs):
+    """Six EVs that start full, asked for R̃ = 2 P̄ whenever plugged in: (limits, plan, E, R̃)."""
     fleet = Fleet.from_config(fleet_cfgs["default"], stations, 6, seed=3)
     plan = fleet.day(3)
     lim = fleet.limits
-    full = lim.e_max_kwh.copy()
-    r_tilde = 2.0 * lim.p_max_kw[None, :] * plan.connected
+    return lim, plan, lim.e_max_kwh.copy(), 2.0 * lim.p_max_kw[None, :] * plan.connected
+
+
+def test_a_full_battery_cannot_hold_more_than_p_max(stations, fleet_cfgs):
+    """R̃ > P̄ can only be held while charging: an EV that starts full gets R̂ ≤ P̄ until it has
+    room, although the convex relaxation (charging and discharging at once) would promise more."""
+    lim, plan, full, r_tilde = _full_fleet(stations, fleet_cfgs)
     T = plan.n_ticks
-    # an EV away for a while later (a trip drains it): full and plugged in at tick 0
     plugged = plan.connected[0]
     r_hat = deliverable_reserve_kw(lim, plan, r_tilde, 0, full, T)
     assert np.all(r_hat[0, plugged] <= lim.p_max_kw[plugged] + 1e-9)
@@ -113,11 +116,7 @@ def test_the_exact_check_sends_burning_evs_to_the_milp(stations, fleet_cfgs, mon
     holds its R̂ from its real energy."""
     import ev_agents.firm_reserve as fr
 
-    fleet = Fleet.from_config(fleet_cfgs["default"], stations, 6, seed=3)
-    plan = fleet.day(3)
-    lim = fleet.limits
-    full = lim.e_max_kwh.copy()
-    r_tilde = 2.0 * lim.p_max_kw[None, :] * plan.connected
+    lim, plan, full, r_tilde = _full_fleet(stations, fleet_cfgs)
     T = plan.n_ticks
     calls = []
     real = fr._max_reserve
