@@ -98,9 +98,9 @@ SCHEMA: dict[str, Field] = {
         ),
         fr_delivery=Field(
             str,
-            "priced: an FR shortfall costs κ (the paper's reward); firm: every EV holds the TSO's "
-            "R̃ wherever its energy allows and keeps its energy where it can go on holding it "
-            "(real-time TSO-FR coordination, ev_agents.firm_reserve)",
+            "priced: an FR shortfall costs κ (the paper's reward); firm: every EV holds the most "
+            "of the TSO's R̃ it physically can and keeps its energy where it can go on holding "
+            "it (real-time TSO-FR coordination; README, ev.fr_delivery)",
             default="priced",
             choices=("priced", "firm"),
         ),
