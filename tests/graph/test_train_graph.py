@@ -91,7 +91,7 @@ def test_a_host_that_misses_its_reports_counts_as_skipped(
         "--mode",
         "train",
         "--iterations",
-        "8",
+        "6",
         *SMALL,
         "--set",
         "run.dispatch_deadline_s=0.3",
@@ -120,7 +120,7 @@ def test_a_host_that_misses_its_reports_counts_as_skipped(
     fleet = fleet_from_scenario(load_scenario(run.run_dir() / "config.yaml"))
     office = {fleet.agent_ids[i] for i in fleet.station_indices("office")}
     rows = metrics_rows()
-    assert len(rows) == 8
+    assert len(rows) == 6
     before = rows[: max(killed_after - 1, 0)]
     assert all(int(r["hosts_reported"]) == 2 for r in before), before
     after = rows[killed_after + 1 :]

@@ -17,7 +17,8 @@ finished is kept):
    the shipped policy and of the oracle (``lapg_trainer.day_figures``).
 3. ``scale`` (Table revenue_big, Figs. big_sum, big_cs, big_freq): the shipped 120-EV policy on
    the 33-bus feeder and, shared by every EV, on the 69-bus feeder with 500, 600 and 700 EVs,
-   the oracle on one day for the transfer, then ``lapg_trainer.scale``.
+   the oracle on one day for the transfer, the big_freq day at 500 EVs again with firm FR (not
+   in ``--quick``), then ``lapg_trainer.scale``.
 
 ``--quick`` is the same pipeline, small: 3 iterations of each algorithm (seed 0) on three
 training days, two test days, 120 EVs on the 69-bus feeder; it writes to ``runs/reproduce-quick``
@@ -256,6 +257,19 @@ def scale(plan: Plan) -> Path:
             SCALE_SCENARIO,
             "--set",
             f"ev.n_ev={n}",
+        )
+    if not plan.quick:  # the big_freq day again with firm FR (ev_agents.firm_reserve)
+        _evaluate(
+            plan,
+            out / f"ieee69-{plan.fleets[0]}ev-firm",
+            plan.policy,
+            plan.figure_day,
+            "--scenario",
+            SCALE_SCENARIO,
+            "--set",
+            f"ev.n_ev={plan.fleets[0]}",
+            "--set",
+            "ev.fr_delivery=firm",
         )
     oracles = []
     for n in plan.oracle_fleets:
