@@ -299,6 +299,41 @@ def test_live_host_matches_the_environment(
         np.testing.assert_allclose(rw.total_gbp, rewards, rtol=0, atol=1e-12)
 
 
+def test_firm_hosts_with_the_fleet_split_hold_what_the_environment_holds(
+    scenario: dict, provider: DayAheadProvider
+) -> None:
+    """Firm FR with the EVs split over two hosts: each host solves R̂ for its own EVs only, the
+    environment for the whole fleet at once; the EVs are independent, so both hold the same."""
+    from ev_agents.host import EvHost, HostSchedule
+    from ev_agents.network import ActorCritic
+
+    ev = {**scenario["ev"], "n_ev": N_EV, "fr_delivery": "firm"}
+    env = make_env({**scenario, "ev": ev}, provider)
+    core = env.core
+    obs, _ = core.reset_arrays(day=DAYS[0])
+    live = {**scenario, "day": DAYS[0], "ev": ev}
+    ids = list(core.agent_ids)
+    hosts = [EvHost(live, [], f"host_{k}", ev_ids=ids[k::2]) for k in (0, 1)]
+    cols = [np.array([ids.index(a) for a in h.ev_ids]) for h in hosts]
+    assert sorted(np.concatenate(cols).tolist()) == list(range(N_EV))
+    assert all(core.fleet_day.firm.reserve_kw[:, c].any() for c in cols)  # both hold reserve
+    for h, c in zip(hosts, cols, strict=True):
+        sched = core.schedule
+        h.set_schedule(HostSchedule(sched.fr_price_gbp_per_kw_h, sched.fr_scheduled_kw[:, c]))
+        h.start(float(sched.substation_price_gbp_per_kwh[0]))
+        np.testing.assert_allclose(
+            h.fleet_day.firm.reserve_kw, core.fleet_day.firm.reserve_kw[:, c], rtol=0, atol=1e-5
+        )
+    policy = ActorCritic(seed=11)
+    for _ in range(N_TICKS):
+        held = [h.act(policy).fr_kw for h in hosts]
+        obs, _, _, info = core.step_arrays(policy.act(obs, deterministic=True))
+        for h, c, r in zip(hosts, cols, held, strict=True):
+            np.testing.assert_allclose(r, info["dispatch"]["fr_kw"][c], rtol=0, atol=1e-5)
+            res = core.last_result
+            h.settle(res.p_lmp_gbp_per_kwh, res.q_lmp_gbp_per_kvarh)
+
+
 def test_infeasible_days_are_skipped_and_remembered(scenario: dict, tmp_path: Path) -> None:
     """A day the TSO proves infeasible is remembered next to the cache; drawing skips it, and
     forcing it raises with the reason."""
