@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ev_agents.day_program import dispatch_constraints, need_next_kwh
 from tsodso_core.clock import TICK_H
 from tsodso_core.fleet import DayPlan, EvLimits
 
@@ -67,14 +68,6 @@ class FirmReserve:
         return self.reserve_kw[t], self.e_lo_kwh[t + 1], self.e_hi_kwh[t + 1]
 
 
-def _need_next_kwh(plan: DayPlan, limits: EvLimits, t: int, dt: float) -> np.ndarray:
-    """E_{t+1} ≥ E* − (k − 1)P̄ηΔt, the departure guarantee of ``map_actions``; −inf if none."""
-    ttd = plan.ticks_to_departure[t]
-    due = np.isfinite(ttd) & plan.connected[t]
-    need = plan.pending_target_kwh[t] - (ttd - 1.0) * limits.p_max_kw * limits.efficiency * dt
-    return np.where(due, need, -np.inf)
-
-
 def _max_reserve(
     limits: EvLimits,
     plan: DayPlan,
@@ -95,36 +88,18 @@ def _max_reserve(
 
     n = limits.n
     T = r_cap_kw.shape[0]
-    sl = slice(start_tick, start_tick + T)
-    a = plan.connected[sl].astype(float)
-    pmax, eta, dt = limits.p_max_kw[None, :], limits.efficiency[None, :], period_h
+    pmax = limits.p_max_kw[None, :]
     pc = cp.Variable((T, n), nonneg=True)
     pd = cp.Variable((T, n), nonneg=True)
     r = cp.Variable((T, n), nonneg=True)
     e = cp.Variable((T + 1, n))
-    p, e_now = pc - pd, e[:-1]
-    cons = [
-        pc <= pmax * a,
-        pd <= pmax * a,
-        r <= r_cap_kw,
-        p - r >= -pmax,
-        p - r >= cp.multiply(limits.e_min_kwh[None, :] - e_now, eta / dt),
-        p <= cp.multiply(limits.e_max_kwh[None, :] - e_now, 1.0 / (eta * dt)),
-        e[0] == np.asarray(energy_kwh, dtype=float),
-        e[1:]
-        == e_now
-        + dt * (cp.multiply(pc, eta) - cp.multiply(pd, 1.0 / eta))
-        - plan.travel_energy_kwh[sl],
-        e >= np.broadcast_to(limits.e_min_kwh, (T + 1, n)),
-        e <= np.broadcast_to(limits.e_max_kwh, (T + 1, n)),
-    ]
+    cons, departures = dispatch_constraints(
+        pc, pd, r, e, limits, plan, r_cap_kw, start_tick, energy_kwh, period_h
+    )
     if exact:
         z = cp.Variable((T, n), boolean=True)  # 1: charging
         cons += [pc <= cp.multiply(pmax, z), pd <= cp.multiply(pmax, 1 - z)]
-    need = np.stack([_need_next_kwh(plan, limits, t, dt) for t in range(sl.start, sl.stop)])
-    tt, ii = np.nonzero(np.isfinite(need))
-    if tt.size:
-        cons.append(cp.vec(e[1:], order="C")[tt * n + ii] >= need[tt, ii])
+    cons += departures
     price_d = DISCHARGE_PRICE if discharge_price is None else discharge_price
     objective = cp.sum(r) - THROUGHPUT_PRICE * cp.sum(pc) - price_d * cp.sum(pd)
     prob = cp.Problem(cp.Maximize(objective), cons)
@@ -269,7 +244,7 @@ def energy_corridor(
         raise ValueError(f"reserve_kw must have shape ({n_ticks}, {n}), got {r_all.shape}")
     for t in range(n_ticks - 1, start_tick - 1, -1):
         conn = plan.connected[t]
-        g_lo = np.maximum(lo[t + 1], _need_next_kwh(plan, limits, t, period_h))
+        g_lo = np.maximum(lo[t + 1], need_next_kwh(plan, limits, t, period_h))
         r = np.where(conn, r_all[t], 0.0)
         lo[t], hi[t] = _corridor_step(
             g_lo, hi[t + 1], r, conn, plan.travel_energy_kwh[t], limits, period_h

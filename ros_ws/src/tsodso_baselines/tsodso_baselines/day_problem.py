@@ -38,6 +38,7 @@ import cvxpy as cp
 import numpy as np
 
 from dso_node.distflow import DistFlowModel
+from ev_agents.day_program import dispatch_constraints
 from tsodso_core.clock import TICK_H
 from tsodso_core.fleet import DayPlan, EvLimits
 
@@ -131,20 +132,16 @@ class Schedule:
 class EvBlock:
     """The EVs' variables, constraints and FR value over one day (module docstring).
 
-    Per EV i and tick t (A = plugged in, Δt = TICK_H, η, P̄, S̄, E̲, Ē from ``EvLimits``):
-    0 ≤ P^c, P^d ≤ P̄·A; 0 ≤ R ≤ R̃·A; ‖(P^c − P^d, Q)‖ ≤ S̄·A; P − R ≥ −P̄;
-    P − R ≥ (E̲ − E_t)η/Δt (the reserve is energy-backed, eq. action step 3);
-    P ≤ (Ē − E_t)/(ηΔt); E_{t+1} = E_t + (ηP^c − P^d/η)Δt − E^rd_t (eq. ev storage soc);
-    E̲ ≤ E ≤ Ē; and with k = ticks to the next deadline, E_{t+1} ≥ E* − (k − 1)P̄ηΔt (the
-    departure guarantee of ``map_actions``: exactly the schedules that meet every target).
-    With firm FR (``EvDay.fr_firm_kw``) also R = R̂.
+    The bounds of ``map_actions`` (``ev_agents.day_program.dispatch_constraints``: power,
+    energy-backed reserve, eq. ev storage soc, the departure guarantee) with R ≤ R̃·A, plus
+    ‖(P^c − P^d, Q)‖ ≤ S̄·A (A = plugged in); with firm FR (``EvDay.fr_firm_kw``) also R = R̂.
     """
 
     def __init__(self, ev: EvDay) -> None:
         T, n = ev.n_ticks, ev.n
         lim, plan = ev.limits, ev.plan
         a = plan.connected[:T].astype(float)
-        pmax, smax, eta = lim.p_max_kw, lim.s_max_kva, lim.efficiency
+        smax = lim.s_max_kva
         dt = TICK_H
         self.ev = ev
         self.pc = cp.Variable((T, n), nonneg=True)
@@ -153,39 +150,20 @@ class EvBlock:
         self.r = cp.Variable((T, n), nonneg=True)
         self.e = cp.Variable((T + 1, n))
         p = self.pc - self.pd
-        e_now = self.e[:-1]
         r_sched = ev.fr_scheduled_kw[:T] * a
-        cons = [
-            self.pc <= pmax[None, :] * a,
-            self.pd <= pmax[None, :] * a,
-            self.r <= r_sched,
-            p - self.r >= -pmax[None, :],
-            p - self.r >= cp.multiply(lim.e_min_kwh[None, :] - e_now, eta[None, :] / dt),
-            p <= cp.multiply(lim.e_max_kwh[None, :] - e_now, 1.0 / (eta[None, :] * dt)),
-            self.e[0] == plan.e_init_kwh,
-            self.e[1:]
-            == e_now
-            + dt * (cp.multiply(self.pc, eta[None, :]) - cp.multiply(self.pd, 1.0 / eta[None, :]))
-            - plan.travel_energy_kwh[:T],
-            self.e >= np.broadcast_to(lim.e_min_kwh, (T + 1, n)),
-            self.e <= np.broadcast_to(lim.e_max_kwh, (T + 1, n)),
+        cons, departures = dispatch_constraints(
+            self.pc, self.pd, self.r, self.e, lim, plan, r_sched, 0, plan.e_init_kwh, dt
+        )
+        cons.append(
             cp.SOC(
                 cp.vec(smax[None, :] * a, order="C"),
                 cp.vstack([cp.vec(p, order="C"), cp.vec(self.q, order="C")]),
                 axis=0,
-            ),
-        ]
+            )
+        )
         if ev.fr_firm_kw is not None:  # firm FR: hold R̂ exactly (it is deliverable)
             cons.append(self.r == np.minimum(ev.fr_firm_kw[:T] * a, r_sched))
-        ttd = plan.ticks_to_departure[:T]
-        due = np.isfinite(ttd) & (a > 0)
-        if due.any():
-            tt, ii = np.nonzero(due)
-            need = (
-                plan.pending_target_kwh[:T][tt, ii] - (ttd[tt, ii] - 1.0) * pmax[ii] * eta[ii] * dt
-            )
-            e_next = cp.vec(self.e[1:], order="C")
-            cons.append(e_next[tt * n + ii] >= need)
+        cons += departures
         self.constraints = cons
         lfr = ev.fr_price_gbp_per_kw_h[:T, None]
         kappa = ev.kappa_gbp_per_kw_h

@@ -1,0 +1,73 @@
+"""The EVs' day as convex constraints: the dispatch physics of ``ev_agents.dispatch`` as a set.
+
+One statement of the bounds ``map_actions`` enforces, for every program over a day of EVs: the
+oracle's and ADMM's EV block (``tsodso_baselines.day_problem``) and the firm-FR reserve program
+(``ev_agents.firm_reserve``). The caller makes the variables (so each program keeps its own
+variables and their order) and adds what is its own (reactive power, binaries, an objective).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from tsodso_core.fleet import DayPlan, EvLimits
+
+
+def need_next_kwh(plan: DayPlan, limits: EvLimits, t: int, dt: float) -> np.ndarray:
+    """E_{t+1} ≥ E* − (k − 1)P̄ηΔt, the departure guarantee of ``map_actions``; −inf if none."""
+    ttd = plan.ticks_to_departure[t]
+    due = np.isfinite(ttd) & plan.connected[t]
+    need = plan.pending_target_kwh[t] - (ttd - 1.0) * limits.p_max_kw * limits.efficiency * dt
+    return np.where(due, need, -np.inf)
+
+
+def dispatch_constraints(
+    pc: Any,
+    pd: Any,
+    r: Any,
+    e: Any,
+    limits: EvLimits,
+    plan: DayPlan,
+    r_cap_kw: np.ndarray,
+    start_tick: int,
+    energy_kwh: np.ndarray,
+    period_h: float,
+) -> tuple[list[Any], list[Any]]:
+    """(bounds and energy balance, departure guarantee) over the ticks from ``start_tick``.
+
+    pc, pd, r: cvxpy variables (T, n) of charging, discharging (both ≥ 0) and reserve; e: the
+    energies (T + 1, n) from ``energy_kwh`` at ``start_tick``. Per EV i and tick t (A = plugged
+    in): P^c, P^d ≤ P̄·A; R ≤ ``r_cap_kw``; P − R ≥ −P̄; P − R ≥ (E̲ − E_t)η/Δt (energy-backed
+    reserve, eq. action step 3); P ≤ (Ē − E_t)/(ηΔt); E_{t+1} = E_t + (ηP^c − P^d/η)Δt − E^rd_t
+    (eq. ev storage soc); E̲ ≤ E ≤ Ē; and E_{t+1} ≥ E* − (k − 1)P̄ηΔt with k the ticks to the
+    next deadline (exactly the schedules that meet every target). The second list is empty when
+    no deadline falls in the window.
+    """
+    import cvxpy as cp  # here, so that mapping actions does not load the solver
+
+    T, n = r_cap_kw.shape
+    sl = slice(start_tick, start_tick + T)
+    a = plan.connected[sl].astype(float)
+    pmax, eta, dt = limits.p_max_kw[None, :], limits.efficiency[None, :], period_h
+    p, e_now = pc - pd, e[:-1]
+    bounds = [
+        pc <= pmax * a,
+        pd <= pmax * a,
+        r <= r_cap_kw,
+        p - r >= -pmax,
+        p - r >= cp.multiply(limits.e_min_kwh[None, :] - e_now, eta / dt),
+        p <= cp.multiply(limits.e_max_kwh[None, :] - e_now, 1.0 / (eta * dt)),
+        e[0] == np.asarray(energy_kwh, dtype=float),
+        e[1:]
+        == e_now
+        + dt * (cp.multiply(pc, eta) - cp.multiply(pd, 1.0 / eta))
+        - plan.travel_energy_kwh[sl],
+        e >= np.broadcast_to(limits.e_min_kwh, (T + 1, n)),
+        e <= np.broadcast_to(limits.e_max_kwh, (T + 1, n)),
+    ]
+    need = np.stack([need_next_kwh(plan, limits, t, dt) for t in range(sl.start, sl.stop)])
+    tt, ii = np.nonzero(np.isfinite(need))
+    departures = [cp.vec(e[1:], order="C")[tt * n + ii] >= need[tt, ii]] if tt.size else []
+    return bounds, departures
