@@ -70,6 +70,9 @@ from .rollout import ActFn, rollout
 ADMM_SCENARIOS = 5
 
 RULE_PREFIX = "rule:"
+#: a delivered nadir counts as below its limit only by more than this (1 mHz, the resolution
+#: frequency is reported at), so solver rounding of a binding limit does not count
+NADIR_TOL_HZ = 1e-3
 PARTS = ("fr_revenue_gbp", "p_cost_gbp", "q_revenue_gbp", "penalty_gbp")
 COLUMNS = (
     "method",
@@ -256,11 +259,21 @@ def frequency_rows(
     return rows
 
 
+def day_ahead_result(core: VectorEnvCore, day: dt.date) -> DayAheadResult:
+    """The TSO's day-ahead result of ``day`` for the environment's fleet (cached by it)."""
+    return core.provider.result(core.fleet.forecast(core.fleet.day(day)), day, core.n_ticks)
+
+
+def periods_below_nadir_limit(freq: Sequence[dict[str, Any]]) -> int:
+    """Periods whose delivered nadir is more than NADIR_TOL_HZ below the limit."""
+    return sum(r["nadir_delivered_hz"] < r["nadir_limit_hz"] - NADIR_TOL_HZ for r in freq)
+
+
 def day_frequency(
     core: VectorEnvCore, day: dt.date, fr_kw: Sequence[np.ndarray]
 ) -> list[dict[str, Any]]:
     """:func:`frequency_rows` of a day just run, with the EVs' delivered FR of every tick."""
-    result = core.provider.result(core.fleet.forecast(core.fleet.day(day)), day, core.n_ticks)
+    result = day_ahead_result(core, day)
     return frequency_rows(result, np.stack(fr_kw), core.fleet.config.cohort_size)
 
 
@@ -288,7 +301,6 @@ def evaluate_day(
     freq = day_frequency(core, day, fr_kw)
     for r in freq:
         r.update(method=method.name, day=day.isoformat())
-    below = [r for r in freq if r["nadir_delivered_hz"] < r["nadir_limit_hz"] - 1e-3]
     row = {
         "method": method.name,
         "day": day.isoformat(),
@@ -303,7 +315,7 @@ def evaluate_day(
         "user_satisfaction": float(end["user_satisfaction"]),
         "nadir_scheduled_min_hz": min(r["nadir_scheduled_hz"] for r in freq),
         "nadir_delivered_min_hz": min(r["nadir_delivered_hz"] for r in freq),
-        "n_periods_nadir_below_limit_delivered": len(below),
+        "n_periods_nadir_below_limit_delivered": periods_below_nadir_limit(freq),
         "rocof_max_hz_per_s": max(r["rocof_hz_per_s"] for r in freq),
         "decision_ms_p50": float(np.percentile(decide_ms, 50)),
         "decision_ms_p99": float(np.percentile(decide_ms, 99)),

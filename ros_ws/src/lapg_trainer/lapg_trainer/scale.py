@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -50,7 +51,13 @@ from tsodso_env.env import TsoDsoEvEnv
 
 from .compare import read_rows
 from .day_figures import station_day, write_csv
-from .evaluate import EvaluationError, load_method, parse_eval_days
+from .evaluate import (
+    EvaluationError,
+    day_ahead_result,
+    load_method,
+    parse_eval_days,
+    periods_below_nadir_limit,
+)
 
 RULE = "rule:price_following"
 # Table revenue_big of the paper (GBP): FR, active, reactive, total per number of EVs
@@ -184,7 +191,7 @@ def critical_traces(
 ):
     """The period where ``worst_of`` leaves the lowest delivered nadir, and each method's trace."""
     period = int(np.argmin([f["nadir_delivered_hz"] for f in freq[worst_of]]))
-    result = core.provider.result(core.fleet.forecast(core.fleet.day(day)), day, core.n_ticks)
+    result = day_ahead_result(core, day)
     cohort = core.fleet.config.cohort_size
     traces = {"as scheduled": simulate_schedule_period(result, period)}
     for name, kw in fr.items():
@@ -364,10 +371,7 @@ def day_figures(
         "min_delivered_nadir_hz": {
             names[k]: min(r["nadir_delivered_hz"] for r in v) for k, v in freq.items()
         },
-        "periods_below_limit": {
-            names[k]: sum(r["nadir_delivered_hz"] < r["nadir_limit_hz"] - 1e-3 for r in v)
-            for k, v in freq.items()
-        },
+        "periods_below_limit": {names[k]: periods_below_nadir_limit(v) for k, v in freq.items()},
     }
 
 
@@ -414,7 +418,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         summary: dict[str, Any] = {
             "policy": args.policy,
             "command": "python -m lapg_trainer.scale "
-            + " ".join(sys.argv[1:] if argv is None else argv),
+            + shlex.join(sys.argv[1:] if argv is None else argv),
             "table": rows,
             "transfer": transfer(oracles, fleets, args.policy),
         }
