@@ -14,6 +14,8 @@ import numpy as np
 
 from tsodso_core.fleet import DayPlan, EvLimits
 
+ENERGY_TOL_KWH = 1e-6  # accepted rounding outside [E̲, Ē] in an energy (mapping and programs)
+
 
 def need_next_kwh(plan: DayPlan, limits: EvLimits, t: int, dt: float) -> np.ndarray:
     """E_{t+1} ≥ E* − (k − 1)P̄ηΔt, the departure guarantee of ``map_actions``; −inf if none."""

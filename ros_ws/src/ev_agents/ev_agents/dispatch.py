@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ev_agents.day_program import ENERGY_TOL_KWH
 from ev_agents.firm_reserve import FirmReserve, firm_reserve, power_bounds_kw
 from tsodso_core.clock import TICK_H
 from tsodso_core.fleet import DayPlan, EvLimits
@@ -44,7 +45,6 @@ from tsodso_core.fleet import DayPlan, EvLimits
 ACTION_DIM = 3  # [a_fr, a_p, a_q] (eq. action)
 ACTION_LOW = np.array([0.0, -1.0, -1.0])
 ACTION_HIGH = np.array([1.0, 1.0, 1.0])
-ENERGY_TOL_KWH = 1e-6  # accepted rounding outside [E̲, Ē] in an input energy
 TARGET_TOL_KWH = 1e-9  # a departure meets its target if E >= target - this
 
 

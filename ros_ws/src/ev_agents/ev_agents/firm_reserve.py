@@ -26,11 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ev_agents.day_program import dispatch_constraints, need_next_kwh
+from ev_agents.day_program import ENERGY_TOL_KWH, dispatch_constraints, need_next_kwh
 from tsodso_core.clock import TICK_H
 from tsodso_core.fleet import DayPlan, EvLimits
-
-ENERGY_TOL_KWH = 1e-6  # as ``dispatch.ENERGY_TOL_KWH``: rounding accepted outside a bound
 
 #: R̂ is lowered by this (kW) below the LP's optimum, so that solver tolerance never leaves an
 #: EV's start outside its corridor
