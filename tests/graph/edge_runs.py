@@ -110,7 +110,9 @@ class EdgeRun:
         core_args: Sequence[str] = (),
         host_args: Sequence[str] = (),
         scenario: Path = SCENARIO,
+        start_hosts: bool = True,
     ) -> None:
+        """``start_hosts=False``: only the DSO side now, the hosts at :meth:`start_hosts`."""
         self.folder = folder
         folder.mkdir(parents=True, exist_ok=True)
         env = env_for(discovery)
@@ -119,12 +121,25 @@ class EdgeRun:
             *args, *core_args, "--set", external, out_dir=folder / "core", scenario=scenario
         )
         self.core = Proc(topo.wrap(topo.core, core), env, folder / "core.log")
-        self.hosts = []
-        for i, name in enumerate(HOSTS):
-            argv = launch_argv(
-                *args, *host_args, "--host", name, out_dir=folder / name, scenario=scenario
+        self._host_argv = [
+            topo.wrap(
+                topo.host(i),
+                launch_argv(
+                    *args, *host_args, "--host", name, out_dir=folder / name, scenario=scenario
+                ),
             )
-            self.hosts.append(Proc(topo.wrap(topo.host(i), argv), env, folder / f"{name}.log"))
+            for i, name in enumerate(HOSTS)
+        ]
+        self._env = env
+        self.hosts: list[Proc] = []
+        if start_hosts:
+            self.start_hosts()
+
+    def start_hosts(self) -> None:
+        """Start host ``i`` of :data:`HOSTS` in ``topo.host(i)``."""
+        assert not self.hosts, "the hosts are already started"
+        for name, argv in zip(HOSTS, self._host_argv, strict=True):
+            self.hosts.append(Proc(argv, self._env, self.folder / f"{name}.log"))
 
     def wait(self, timeout_s: float) -> bool:
         """Wait for the DSO side and every host to end; False on timeout."""

@@ -3,6 +3,10 @@
 On every new ``/clock`` tick it publishes two dispatches the DSO must reject: one from a host the
 DSO does not expect, one under an expected host's name with EV ids of another host's group. Once
 it latches a ``/tso/day_ahead`` for another day, which the DSO and the hosts must ignore. On
+discovering the DSO (its /ev/dispatch reader matched, its /clock and /dso/grid_state writers seen)
+it prints ``matched the DSO``, so a test can start the hosts only then: a lockstep day of a few
+ticks is over in well under a second once the hosts are in, sooner than static-peer discovery of a
+late participant (Fast DDS re-announces every few seconds). On
 SIGINT/SIGTERM it prints one JSON line with what it published and, per tick, what the DSO's
 ``/dso/grid_state`` said: the hosts it settled and its count of rejected dispatches.
 """
@@ -23,6 +27,9 @@ from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
 
 RELIABLE = QoSProfile(
     depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+)
+STATE = QoSProfile(  # as the DSO publishes /dso/grid_state: every tick's state, also if late
+    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
 LATCHED = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -77,18 +84,31 @@ def main() -> int:
         }
 
     node.create_subscription(Clock, "/clock", on_clock, RELIABLE)
-    node.create_subscription(GridState, "/dso/grid_state", on_state, RELIABLE)
+    node.create_subscription(GridState, "/dso/grid_state", on_state, STATE)
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
+    matched = False
     try:
         while not stop:
             rclpy.spin_once(node, timeout_sec=0.1)
+            if not matched and _sees_the_dso(node, dispatch):
+                matched = True
+                print("matched the DSO", flush=True)
     finally:
         print(json.dumps({**sent, "grid_states": states}), flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _sees_the_dso(node, dispatch) -> bool:
+    """The DSO's /ev/dispatch reader matched, its /clock and /dso/grid_state writers known."""
+    return (
+        dispatch.get_subscription_count() > 0
+        and node.count_publishers("/clock") > 0
+        and node.count_publishers("/dso/grid_state") > 0
+    )
 
 
 if __name__ == "__main__":

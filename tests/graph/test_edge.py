@@ -176,8 +176,18 @@ def test_hosts_in_namespaces_run_the_localhost_day_and_strays_are_rejected(
     stray_argv += ["--foreign-bus", groups["bus_office"][0]]
     stray = Proc(topo.wrap(topo.host(2), stray_argv), stray_env, tmp_path / "stray.log")
     args = ("--ticks", str(n_ticks), *SHORT_DAY, *WITH_TSO, *extra)
-    run = EdgeRun(topo, args, tmp_path / discovery, env, core_args=("--verbose",))
+    run = EdgeRun(
+        topo, args, tmp_path / discovery, env, core_args=("--verbose",), start_hosts=False
+    )
     try:
+        # The hosts only once the stray and the DSO see each other: with the hosts in, the
+        # lockstep day is over in a few tens of ms, and would not wait for a late stray.
+        deadline = time.monotonic() + 120
+        while "matched the DSO" not in stray.output and time.monotonic() < deadline:
+            assert run.core.proc.poll() is None and stray.proc.poll() is None, stray.output
+            time.sleep(0.1)
+        assert "matched the DSO" in stray.output, "the stray never saw the DSO:\n" + run.report()
+        run.start_hosts()
         assert run.wait(240), "the edge run did not finish in 240 s:\n" + run.report()
     finally:
         run.stop()
