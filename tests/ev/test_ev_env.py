@@ -334,6 +334,47 @@ def test_firm_hosts_with_the_fleet_split_hold_what_the_environment_holds(
             h.settle(res.p_lmp_gbp_per_kwh, res.q_lmp_gbp_per_kvarh)
 
 
+def test_firm_fr_holds_the_tsos_replan_of_the_offer_and_is_secure(
+    scenario: dict, provider: DayAheadProvider
+) -> None:
+    """Firm FR: the EVs offer R̂ of the first round, the TSO re-plans (tso_node.firm_replan),
+    the EVs hold the re-plan's R̃' in full, and with what they deliver every period's nadir and
+    RoCoF are within their limits; the re-plan is cached beside the first round."""
+    from ev_agents.network import ActorCritic
+    from lapg_trainer.evaluate import day_frequency
+
+    ev = {**scenario["ev"], "n_ev": N_EV, "fr_delivery": "firm"}
+    env = make_env({**scenario, "ev": ev}, provider)
+    core = env.core
+    obs, _ = core.reset_arrays(day=DAYS[0])
+    sched = core.schedule
+    first = provider.schedule(core.fleet.forecast(core.fleet.day(DAYS[0])), DAYS[0], N_TICKS)
+    report = sched.day_ahead["firm_replan"]
+    assert sched.cache_key != first.cache_key and sched.cache_path.is_file()
+    assert (core.firm_offer_kw <= first.fr_scheduled_kw + 1e-6).all()
+    assert (sched.fr_scheduled_kw <= core.firm_offer_kw + 1e-9).all()
+    # The EVs hold all of the re-plan, less firm_reserve.SLACK_KW (kept for solver tolerance).
+    from ev_agents.firm_reserve import SLACK_KW
+
+    held = core.fleet_day.firm.reserve_kw
+    assert (held >= sched.fr_scheduled_kw - SLACK_KW - 1e-9).all()
+    assert len(report["offer_mw"]) == N_TICKS
+    policy, fr_kw = ActorCritic(seed=5), []
+    for _ in range(N_TICKS):
+        obs, _, _, info = core.step_arrays(policy.act(obs, deterministic=True))
+        fr_kw.append(info["dispatch"]["fr_kw"])
+    for row in day_frequency(core, DAYS[0], fr_kw):
+        assert row["nadir_delivered_hz"] >= row["nadir_limit_hz"] - 1e-6, row
+        assert row["rocof_hz_per_s"] <= row["rocof_limit_hz_per_s"] + 1e-6, row
+    again = DayAheadProvider(cache_dir=provider.cache_dir)  # another process: from disk
+    same = again.replanned_schedule(
+        core.fleet.forecast(core.fleet.day(DAYS[0])), DAYS[0], core.firm_offer_kw, N_TICKS
+    )
+    assert again.n_replans == 0 and again.n_solves == 0
+    np.testing.assert_array_equal(same.fr_scheduled_kw, sched.fr_scheduled_kw)
+    np.testing.assert_array_equal(same.lmp_gbp_per_mwh, sched.lmp_gbp_per_mwh)
+
+
 def test_infeasible_days_are_skipped_and_remembered(scenario: dict, tmp_path: Path) -> None:
     """A day the TSO proves infeasible is remembered next to the cache; drawing skips it, and
     forcing it raises with the reason."""

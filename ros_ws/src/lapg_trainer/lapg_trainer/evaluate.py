@@ -260,8 +260,14 @@ def frequency_rows(
 
 
 def day_ahead_result(core: VectorEnvCore, day: dt.date) -> DayAheadResult:
-    """The TSO's day-ahead result of ``day`` for the environment's fleet (cached by it)."""
-    return core.provider.result(core.fleet.forecast(core.fleet.day(day)), day, core.n_ticks)
+    """The TSO's day-ahead result in force on ``day`` for the environment's fleet (cached by
+    it); with firm FR, the re-plan with the EVs' offer, so only for the day last reset."""
+    forecast = core.fleet.forecast(core.fleet.day(day))
+    if core.fr_delivery != "firm":
+        return core.provider.result(forecast, day, core.n_ticks)
+    if core.day != day or core.firm_offer_kw is None:
+        raise ValueError(f"with firm FR the day-ahead of {day} is known after a reset to it")
+    return core.provider.replanned_result(forecast, day, core.firm_offer_kw, core.n_ticks)[0]
 
 
 def periods_below_nadir_limit(freq: Sequence[dict[str, Any]]) -> int:

@@ -24,6 +24,10 @@ The day-ahead MIP has a time limit, so on a loaded machine it can return a diffe
 the cache pins the first schedule computed for a key, which keeps repeated episodes of a day
 consistent.
 
+With firm FR (``ev.fr_delivery: firm``) the EVs offer the reserve they can hold, R̂, and the TSO
+re-plans with it (``tso_node.firm_replan``): ``replanned_schedule`` keys that second round by the
+first round's key, the offer and the re-planning code, and caches it beside the first.
+
 This is the one day-ahead solve path: the TSO node (``DayAheadProvider.result``, the full
 ``DayAheadResult``) and the environment (``DayAheadProvider.schedule``) share its retry of a
 commitment time-out (once, with four times the limit), its cache and its ``DayInfeasibleError``
@@ -49,6 +53,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from tso_node import firm_replan
 from tso_node.case import load_tso_case
 from tso_node.fcuc import (
     CommitmentTimeoutError,
@@ -65,14 +70,17 @@ LOG = logging.getLogger(__name__)
 CACHE_FORMAT = "tsodso-day-ahead-cache"
 CACHE_VERSION = 2  # 2: the full DayAheadResult is stored beside the day_ahead.json content
 CASE_RELATIVE_PATH = Path("config") / "cases" / "tso_6bus.yaml"
-# Modules of tso_node that do not change a schedule (everything else is hashed into the key).
+# Modules of tso_node that do not change a first-round schedule (everything else is hashed into
+# the key); firm_replan.py changes only a re-planned one, whose key hashes it (replan_key).
 NOT_MODEL_CODE = (
     "node.py",
     "figures.py",
     "schedules.py",
     "day_ahead.py",
     "scenario_section.py",
+    "firm_replan.py",
 )
+REPLAN_FORMAT = "tsodso-day-ahead-replan-cache"
 
 
 class ScheduleError(ValueError):
@@ -382,6 +390,8 @@ class DayAheadProvider:
         self.n_solves = 0
         self.n_disk_loads = 0
         self.n_memory_hits = 0
+        self.n_replans = 0
+        self._replans: dict[str, tuple[DayAheadResult, dict]] = {}
 
     @classmethod
     def from_scenario(
@@ -454,6 +464,93 @@ class DayAheadProvider:
         day = _check_day(day)
         fc = forecast_window(forecast, n_periods, first_period)
         return self._result(fc, day, first_period, self.key(forecast, day, n_periods, first_period))
+
+    # ---------------------------------------------------------------- the firm re-plan
+    def replan_key(self, first_key: str, offer_kw: np.ndarray) -> str:
+        """The cache key of the re-plan of the schedule ``first_key`` with offer R̂ (floored)."""
+        h = hashlib.sha256()
+        h.update(f"{REPLAN_FORMAT}|{CACHE_VERSION}|{first_key}|".encode())
+        h.update(Path(firm_replan.__file__).resolve().read_bytes())
+        _hash_array(h, "offer_kw", firm_replan.floor_offer_kw(offer_kw))
+        return h.hexdigest()
+
+    def replanned_result(
+        self,
+        forecast: EvFleetForecast,
+        day: dt.date,
+        offer_kw: np.ndarray,
+        n_periods: int | None = None,
+    ) -> tuple[DayAheadResult, dict[str, Any], str, Path]:
+        """The re-plan of ``day`` with the EVs' firm offer R̂ (n_periods, n_agents), kW per
+        vehicle: its result, its report (``firm_replan.replan_day_ahead``), key and cache file."""
+        day = _check_day(day)
+        fc = forecast_window(forecast, n_periods)
+        first_key = self.key(forecast, day, n_periods)
+        first = self._result(fc, day, 0, first_key)
+        offer = firm_replan.floor_offer_kw(offer_kw)
+        key = self.replan_key(first_key, offer)
+        path = self.cache_dir / f"{day.isoformat()}-replan-{key[:24]}.json"
+        memo = self._replans.get(key)
+        if memo is None:
+            memo = self._load_replan(path, key)
+            if memo is None:
+                memo = self._replan_and_store(fc, day, first, offer, key, path)
+            self._replans = {key: memo}  # one re-plan in memory: an env resets day by day
+        return memo[0], memo[1], key, path
+
+    def replanned_schedule(
+        self,
+        forecast: EvFleetForecast,
+        day: dt.date,
+        offer_kw: np.ndarray,
+        n_periods: int | None = None,
+    ) -> DaySchedule:
+        """The ``DaySchedule`` of :meth:`replanned_result`; its ``day_ahead`` has a
+        ``firm_replan`` entry: re-committed or not, and per period the fleet's offer, the
+        shortfall it left against the first round and the reserve the TSO took (MW)."""
+        result, report, key, path = self.replanned_result(forecast, day, offer_kw, n_periods)
+        d = {**result.to_json_dict(), "firm_replan": report}
+        ids = forecast.agent_ids
+        return DaySchedule.from_json_dict(d, ids, key, path if path.is_file() else None)
+
+    def _load_replan(self, path: Path, key: str) -> tuple[DayAheadResult, dict] | None:
+        if not path.is_file():
+            return None
+        try:
+            blob = json.loads(path.read_text())
+            if blob.get("format") != REPLAN_FORMAT or blob.get("key") != key:
+                raise ScheduleError("not the re-plan cache file of this key")
+            return result_from_plain(blob["result"]), dict(blob["firm_replan"])
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            LOG.warning("ignoring unusable re-plan cache file %s (%s); re-solving", path, exc)
+            return None
+
+    def _replan_and_store(
+        self,
+        fc: EvFleetForecast,
+        day: dt.date,
+        first: DayAheadResult,
+        offer: np.ndarray,
+        key: str,
+        path: Path,
+    ) -> tuple[DayAheadResult, dict]:
+        opts = {k: v for k, v in self.solver_options.items() if k != "ev_model_in_commitment"}
+        try:
+            result, report = firm_replan.replan_day_ahead(self.case, fc, day, first, offer, **opts)
+        except SecurityInfeasibleError as exc:
+            raise DayInfeasibleError(f"the firm re-plan of {day} is infeasible: {exc}") from exc
+        self.n_replans += 1
+        blob = {
+            "format": REPLAN_FORMAT,
+            "key": key,
+            "firm_replan": report,
+            "result": result_to_plain(result),
+        }
+        try:
+            atomic_write_bytes(path, json.dumps(blob).encode())
+        except OSError as exc:  # keep the re-planned schedule; only the cache is lost
+            LOG.warning("cannot write the re-plan cache %s (%s)", path, exc)
+        return result, report
 
     def _result(
         self, fc: EvFleetForecast, day: dt.date, first_period: int, key: str

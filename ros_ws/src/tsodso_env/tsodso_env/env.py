@@ -205,6 +205,7 @@ class VectorEnvCore:
         self.dso: DsoDay | None = None
         self.fleet_day: FleetDay | None = None
         self.schedule: DaySchedule | None = None
+        self.firm_offer_kw: np.ndarray | None = None  # firm FR: the EVs' offer R̂ of this day
         self.day: dt.date | None = None
         self.last_result: TickResult | None = None
         self.last_dispatch: Dispatch | None = None
@@ -306,15 +307,20 @@ class VectorEnvCore:
             schedule = self.provider.schedule(self.fleet.forecast(plan), day, self.n_ticks)
         if schedule.agent_ids != self.agent_ids or schedule.n_periods < self.n_ticks:
             raise RuntimeError("the provider returned a schedule for other agents or horizon")
+        fleet_day = FleetDay(self.fleet.limits, plan)
+        if self.fr_delivery == "firm":  # the EVs offer R̂, the TSO re-plans, the EVs hold that
+            offer = fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks).reserve_kw
+            forecast = self.fleet.forecast(plan)
+            schedule = self.provider.replanned_schedule(forecast, day, offer, self.n_ticks)
+            fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks)
+            self.firm_offer_kw = offer
         dso = DsoDay({**self.scenario, "day": day})
         price = None
         if self.substation_price == "scenario":
             price = substation_prices(dso.scenario, self.n_ticks)
         self._price = schedule.substation_price_gbp_per_kwh if price is None else price
         self.day, self.schedule, self.dso = day, schedule, dso
-        self.fleet_day = FleetDay(self.fleet.limits, plan)
-        if self.fr_delivery == "firm":
-            self.fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks)
+        self.fleet_day = fleet_day
         base = dso.solve_tick(0, float(self._price[0]))
         self._lmp_p = base.p_lmp_gbp_per_kwh[self.bus_index]
         self._lmp_q = base.q_lmp_gbp_per_kvarh[self.bus_index]

@@ -1,0 +1,161 @@
+"""Stage 1, second round: the TSO re-plans with the EVs' firm reserve offer (firm FR).
+
+The first round (``fcuc.solve_day_ahead``) schedules R̃ from the TSO's EV model, which relaxes the
+charge/discharge binary of eqs. ev model charge/discharge to its convex hull and has no
+energy-backed reserve row: some of R̃ counts on charging and discharging at once, which no EV
+can do, so the EVs holding what they can (R̂ ≤ R̃, ``ev_agents.firm_reserve``) leave the nadir
+a few mHz below its limit in some periods. In the second round the EVs offer R̂ and the TSO
+re-plans with it:
+
+1. the fixed-commitment SOCP of the first round (``pricing.PricingProblem``, every agent exact)
+   with the fleet's reserve capped, R_ev,t ≤ s Σ_i R̂_i,t (MW; s = cohort_size / 1000), so the
+   units cover the rest and eqs. tso rocof, tso qss and tso nadir hold with R̂ alone;
+2. only where the committed units cannot cover it (that SOCP is infeasible): the commitment MIP
+   again (``formulation.build`` with the EV groups aggregated, nadir cuts, as
+   ``commitment.solve_commitment`` builds it) with the same cap, then step 1 with its commitment.
+
+The LMPs and λ^FR are the duals of the re-planned SOCP (eqs. energy bal, dual_fr). Each agent's
+R̃' is its offer scaled by the share of the offer the TSO took, R̃'_i,t = R̂_i,t · R_ev,t /
+(s Σ_i R̂_i,t) ≤ R̂_i,t: less than an EV can hold at every tick, so it can hold all of it.
+
+This module is outside the first round's cache key (``schedules.NOT_MODEL_CODE``): the second
+round's key is the first round's key with this module's bytes and the offer
+(``schedules.DayAheadProvider.replanned_result``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import time
+
+import numpy as np
+
+from tso_node.case import TsoCase
+from tso_node.commitment import solve_mip
+from tso_node.errors import SecurityInfeasibleError
+from tso_node.formulation import build
+from tso_node.inputs import day_inputs, ev_blocks
+from tso_node.pricing import PricingProblem, prices, solve_socp
+from tso_node.result import DayAheadResult, assemble_result
+from tsodso_core.ev_forecast import EvFleetForecast
+
+OFFER_RESOLUTION_KW = 1e-6  # offers are floored to this (a stable cache key, never above R̂)
+
+
+def floor_offer_kw(offer_kw: np.ndarray) -> np.ndarray:
+    """R̂ floored to ``OFFER_RESOLUTION_KW``: what the TSO is offered (and keys its cache by)."""
+    a = np.asarray(offer_kw, float)
+    return np.floor(np.maximum(a, 0.0) / OFFER_RESOLUTION_KW) * OFFER_RESOLUTION_KW
+
+
+def replan_day_ahead(
+    case: TsoCase,
+    forecast: EvFleetForecast,
+    day: dt.date,
+    first: DayAheadResult,
+    offer_kw: np.ndarray,
+    time_limit_s: float = 30.0,
+    mip_gap: float = 0.01,
+    ev_end_at_least_initial: bool = True,
+    nadir_in_commitment: str = "cuts",
+    commitment_block_periods: int = 4,
+) -> tuple[DayAheadResult, dict]:
+    """The day-ahead result re-planned with the EVs' offer R̂ (T, n_agents), kW per vehicle,
+    and a report (re-committed or not, the fleet's offer and the shortfall it left, MW).
+
+    ``first``: the first round's result for the same case, forecast and window; the solver
+    options are ``fcuc.solve_day_ahead``'s (step 2's MIP aggregates the EV groups). Raises
+    ValueError on an offer of the wrong shape or above the first round's R̃,
+    SecurityInfeasibleError when no commitment covers the shortfall.
+    """
+    T, n = first.n_periods, forecast.n_agents
+    offer = np.asarray(offer_kw, float)
+    if offer.shape != (T, n) or not np.isfinite(offer).all() or (offer < 0).any():
+        raise ValueError(
+            f"the reserve offer must be finite, >= 0 and of shape (n_periods, n_agents) = "
+            f"{(T, n)}, got shape {offer.shape}"
+        )
+    if (offer > first.ev_reserve_kw + 1e-6).any():
+        raise ValueError("the reserve offer exceeds the first round's R̃; offer R̂ <= R̃")
+    inp = day_inputs(case, forecast, day, first.first_period)
+    ev_exact, _ = ev_blocks(forecast, T, False, ev_end_at_least_initial)
+    cap_mw = ev_exact.kw_to_mw * offer.sum(axis=1)
+    counts = group_counts(case, first.commitment)
+    mip = first_round_report(first)
+    t0 = time.perf_counter()
+    sol = _capped_pricing(case, inp, ev_exact, counts, cap_mw)
+    recommitted = sol["status"] not in ("Solved", "AlmostSolved")
+    if recommitted:
+        ev_mip, _ = ev_blocks(forecast, T, True, ev_end_at_least_initial)
+        m, idx = build(
+            case, inp, ev_mip, nadir=nadir_in_commitment, commitment_block=commitment_block_periods
+        )
+        m.ub[idx.ev.rev] = np.minimum(m.ub[idx.ev.rev], cap_mw)
+        mip = solve_mip(m, time_limit_s, mip_gap)
+        counts = np.rint(mip["x"][idx.y]).clip(0, None)
+        sol = _capped_pricing(case, inp, ev_exact, counts, cap_mw)
+        if sol["status"] not in ("Solved", "AlmostSolved"):
+            raise SecurityInfeasibleError(
+                "EV reserve capped at the EVs' firm offer (re-committed)",
+                None,
+                f"Clarabel status {sol['status']}: no commitment covers the reserve the EVs "
+                "cannot hold; relax the frequency limits or use ev.fr_delivery=priced",
+            )
+    wall = time.perf_counter() - t0
+    res = assemble_result(
+        case, forecast, day, inp, counts, mip, sol, wall, first.ev_model_in_commitment
+    )
+    split_kw = _split_by_offer(offer, res.ev_reserve_mw, cap_mw)
+    res = dataclasses.replace(
+        res, ev_reserve_kw=split_kw, ev_reserve_mw=ev_exact.kw_to_mw * split_kw.sum(axis=1)
+    )
+    report = {
+        "recommitted": bool(recommitted),
+        "offer_mw": cap_mw.tolist(),
+        "shortfall_mw": (first.ev_reserve_mw - cap_mw).tolist(),
+        "ev_reserve_mw": res.ev_reserve_mw.tolist(),
+        "replan_s": wall,
+    }
+    return res, report
+
+
+def _capped_pricing(case, inp, ev, counts, cap_mw: np.ndarray) -> dict:
+    """``PricingProblem.solve`` with R_ev,t ≤ cap_mw[t]."""
+    m, idx = PricingProblem(case, inp, ev, counts).build()
+    m.ub[idx.ev.rev] = np.minimum(m.ub[idx.ev.rev], cap_mw)
+    out = solve_socp(m)
+    out["model"], out["index"] = m, idx
+    out["lmp_gbp_per_mwh"], out["fr_price_gbp_per_mw_h"] = prices(case, idx, out)
+    return out
+
+
+def _split_by_offer(offer_kw: np.ndarray, ev_reserve_mw: np.ndarray, cap_mw: np.ndarray):
+    """R̃'_i,t = R̂_i,t · R_ev,t / cap_t (at most 1): the TSO's fleet reserve, split as offered."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(cap_mw > 0, np.clip(ev_reserve_mw / cap_mw, 0.0, 1.0), 0.0)
+    return offer_kw * share[:, None]
+
+
+def group_counts(case: TsoCase, commitment: np.ndarray) -> np.ndarray:
+    """Commitment counts (T, n_groups) of a per-unit commitment (T, n_units)."""
+    sizes = [g.count for g in case.units]
+    starts = np.cumsum([0, *sizes[:-1]])
+    return np.stack(
+        [commitment[:, s : s + k].sum(axis=1) for s, k in zip(starts, sizes, strict=True)], 1
+    ).astype(float)
+
+
+def first_round_report(first: DayAheadResult) -> dict:
+    """The commitment report of the first round, as ``commitment.solve_mip`` returns it."""
+    return {
+        "status": first.commitment_status,
+        "gap": first.mip_gap,
+        "time_limit_reached": first.time_limit_reached,
+        "objective": first.commitment_objective_gbp,
+        "dual_bound": first.commitment_dual_bound_gbp,
+        "solve_s": first.commitment_solve_s,
+    }
+
+
+__all__ = ["OFFER_RESOLUTION_KW", "floor_offer_kw", "group_counts", "replan_day_ahead"]
