@@ -60,3 +60,12 @@ def test_bad_discovery_settings_name_cause_and_fix() -> None:
         load_scenario(SCENARIO, {"run.discovery.static_peers": ["10.0.0.2;10.0.0.3"]})
     with pytest.raises(ScenarioError, match="use one of"):
         load_scenario(SCENARIO, {"run.discovery.range": "lan"})
+
+
+def test_training_through_the_graph_refuses_firm_fr_before_any_node_starts() -> None:
+    from tsodso_bringup.plan import check_plan
+
+    over = {"ev.n_ev": 8, "tso.enabled": True, "ev.fr_delivery": "firm"}
+    with pytest.raises(PlanError, match=r"ev\.fr_delivery.*trains with priced FR"):
+        check_plan(load_scenario(SCENARIO, over), mode="train")
+    check_plan(load_scenario(SCENARIO, over), mode="run")  # a firm day runs

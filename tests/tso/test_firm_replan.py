@@ -55,6 +55,8 @@ def test_the_replan_takes_at_most_the_offer_and_stays_secure(
         np.testing.assert_allclose(res.ev_reserve_kw, first.ev_reserve_kw, atol=1e-5)
     if share == 0.5:
         assert _delivered_is_secure(first, offer, cohort)[0] < -1e-3
+    # A re-commitment only starts units: every unit the first round committed stays on.
+    assert (res.commitment >= first.commitment).all()
     # Less EV reserve costs the system at least as much, with the commitment kept.
     if not report["recommitted"]:
         assert res.pricing_objective_gbp >= first.pricing_objective_gbp - 1e-6 * abs(
@@ -92,3 +94,22 @@ def test_offers_are_floored_and_counts_regrouped(case, short_result):
     counts = group_counts(case, short_result.commitment)
     assert counts.shape == (short_result.n_periods, len(case.units))
     assert counts.sum() == short_result.commitment.sum()
+
+
+def test_the_offer_book_takes_each_hosts_offer_and_refuses_bad_ones():
+    from tso_node.day_ahead import OfferBook
+
+    book = OfferBook("2016-12-07", ("a", "b", "c"), 2)
+    assert not book.complete and (book.offer_kw() == 0).all()
+    assert book.add("h1", "2016-12-07", 2, ["a", "c"], [1.0, 2.0, 3.0, 4.0]) == ""
+    assert book.offered() == {"a", "c"} and not book.complete
+    np.testing.assert_array_equal(book.offer_kw(), [[1.0, 0.0, 2.0], [3.0, 0.0, 4.0]])
+    assert "2016-12-08" in book.add("h2", "2016-12-08", 2, ["b"], [1.0, 1.0])
+    assert "periods" in book.add("h2", "2016-12-07", 3, ["b"], [1.0, 1.0, 1.0])
+    assert "periods" in book.add("h2", "2016-12-07", 2, ["b"], [1.0])
+    assert "not in the schedule" in book.add("h2", "2016-12-07", 2, ["x"], [1.0, 1.0])
+    assert "finite" in book.add("h2", "2016-12-07", 2, ["b"], [1.0, -1.0])
+    assert not book.complete  # nothing refused was taken
+    assert book.add("h1", "2016-12-07", 2, ["a", "c"], [0.5, 0.5, 0.5, 0.5]) == ""  # replaced
+    assert book.add("h2", "2016-12-07", 2, ["b"], [7.0, 8.0]) == "" and book.complete
+    np.testing.assert_array_equal(book.offer_kw(), [[0.5, 7.0, 0.5], [0.5, 8.0, 0.5]])

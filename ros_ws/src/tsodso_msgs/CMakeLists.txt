@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/EvDispatch.msg"
   "msg/PolicyParameters.msg"
   "msg/LapgReport.msg"
+  "msg/ReserveOffer.msg"
   "srv/SolveDayAhead.srv"
   "srv/SimulateContingency.srv"
   "srv/LoadPolicy.srv"

@@ -198,6 +198,9 @@ class DsoNode(Node):
                 throttle_duration_sec=10.0,
             )
             return
+        if msg.first_round:  # firm FR: the re-plan with the EVs' offers follows
+            self.get_logger().info(f"the TSO's first round for {msg.day}: waiting for the final")
+            return
         self.schedule = msg
         self.get_logger().info(f"received the TSO day-ahead schedule for {msg.day}")
 

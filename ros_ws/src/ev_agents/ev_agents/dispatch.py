@@ -300,10 +300,11 @@ class FleetDay:
             "energy_needed_kwh": needed,
         }
 
-    def hold_firm(self, fr_scheduled_kw: np.ndarray, n_ticks: int) -> FirmReserve:
-        """Firm FR from the current tick on: R̂ of R̃ (n_ticks, n) and its corridor, then held."""
+    def firm_plan(self, fr_scheduled_kw: np.ndarray, n_ticks: int) -> FirmReserve:
+        """R̂ of R̃ (n_ticks, n) from the current tick on, and its corridor (nothing held yet):
+        with firm FR, what the EVs offer the TSO for its first round."""
         self._check_running()
-        self.firm = firm_reserve(
+        return firm_reserve(
             self.limits,
             self.plan,
             fr_scheduled_kw,
@@ -312,6 +313,10 @@ class FleetDay:
             min(n_ticks, self.plan.n_ticks),
             self.period_h,
         )
+
+    def hold_firm(self, fr_scheduled_kw: np.ndarray, n_ticks: int) -> FirmReserve:
+        """Firm FR from the current tick on: :meth:`firm_plan` of R̃, then held."""
+        self.firm = self.firm_plan(fr_scheduled_kw, n_ticks)
         return self.firm
 
     def dispatch(self, actions: np.ndarray, fr_scheduled_kw: np.ndarray | float) -> Dispatch:

@@ -65,6 +65,19 @@ class FirmReserve:
         """(R̂ at t, E_lo at t + 1, E_hi at t + 1): what ``map_actions`` holds at tick t."""
         return self.reserve_kw[t], self.e_lo_kwh[t + 1], self.e_hi_kwh[t + 1]
 
+    def offer_kw(self, fr_scheduled_kw: np.ndarray) -> np.ndarray:
+        """What the EVs offer the TSO for its re-plan: R̂ + SLACK_KW (the LP's optimum, before
+        the margin kept for solver tolerance), at most R̃, from ``start_tick`` on (0 before).
+
+        Offering R̂ itself would report a shortfall of SLACK_KW wherever an EV can hold all of
+        R̃, and the TSO would start units for it (seen on the training day 2016-02-11, in three
+        evening hours with shortfalls under 1 kW for the whole fleet).
+        """
+        r_sched = np.asarray(fr_scheduled_kw, float)[: self.reserve_kw.shape[0]]
+        offer = np.minimum(r_sched, self.reserve_kw + SLACK_KW)
+        offer[: self.start_tick] = 0.0
+        return np.maximum(offer, 0.0)
+
 
 def _max_reserve(
     limits: EvLimits,

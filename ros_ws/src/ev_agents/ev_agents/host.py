@@ -191,6 +191,13 @@ class EvHost:
     def n(self) -> int:
         return len(self.idx)
 
+    def firm_offer_kw(self, first_round: HostSchedule) -> np.ndarray:
+        """Firm FR: the offer (n_ticks, n) for a first-round schedule from the current tick,
+        what this host's EVs can hold (``FirmReserve.offer_kw``); the TSO re-plans with it
+        (nothing is held yet)."""
+        r_first = first_round.fr_scheduled_kw
+        return self.fleet_day.firm_plan(r_first, self.n_ticks).offer_kw(r_first)
+
     def set_schedule(self, schedule: HostSchedule) -> None:
         """Take the TSO's day-ahead signals; with ``ev.fr_delivery: firm`` hold R̃ from now on."""
         self.schedule = schedule

@@ -44,7 +44,7 @@ from tsodso_core.ros import (
 )
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
-from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
+from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState, ReserveOffer
 from tsodso_msgs.srv import LoadPolicy
 
 PARAMETERS = {
@@ -123,6 +123,7 @@ class EvHostNode(Node):
         self.need_tso = bool(self.scenario["tso"]["enabled"])
         self.ready = False
         self.pub = None
+        self.offer_pub = None  # /ev/reserve_offer, created on the first first-round schedule
         self.deferred: tuple[int, Time] | None = None
         self.deferred_since = 0.0  # wall time of the first deferred /clock of this wait
         self.idle_run = 0  # ticks settled idle since the host last dispatched a settled tick
@@ -168,15 +169,17 @@ class EvHostNode(Node):
                 throttle_duration_sec=10.0,
             )
             return
-        self.host.set_schedule(
-            HostSchedule.from_message(
-                list(msg.ev_agent_ids),
-                int(msg.n_periods),
-                msg.fr_price_gbp_per_mw_h,
-                msg.ev_reserve_kw,
-                self.host.ev_ids,
-            )
+        schedule = HostSchedule.from_message(
+            list(msg.ev_agent_ids),
+            int(msg.n_periods),
+            msg.fr_price_gbp_per_mw_h,
+            msg.ev_reserve_kw,
+            self.host.ev_ids,
         )
+        if msg.first_round:  # firm FR: offer what the EVs can hold, then wait for the final
+            self._offer(msg, schedule)
+            return
+        self.host.set_schedule(schedule)
         prices = tso_price_gbp_per_kwh(
             np.asarray(msg.lmp_gbp_per_mwh),
             len(msg.bus_names),
@@ -185,6 +188,28 @@ class EvHostNode(Node):
         )
         if not self.ready:
             self._become_ready(prices)
+
+    def _offer(self, msg: DayAheadSchedule, first_round: HostSchedule) -> None:
+        """Answer a first-round schedule on /ev/reserve_offer with R̂ of its R̃ (firm FR)."""
+        if self.host.scenario["ev"].get("fr_delivery", "priced") != "firm":
+            self.get_logger().warning(
+                f"a first-round /tso/day_ahead for {msg.day} asks for firm offers, but this "
+                "host runs ev.fr_delivery=priced: waiting for the final schedule"
+            )
+            return
+        offer_kw = self.host.firm_offer_kw(first_round)
+        out = ReserveOffer(host=self.get_name(), day=msg.day, ev_id=list(self.host.ev_ids))
+        out.header.stamp = self.get_clock().now().to_msg()
+        out.n_periods = int(offer_kw.shape[0])
+        out.reserve_kw = np.ascontiguousarray(offer_kw, dtype=float).ravel()
+        if self.offer_pub is None:
+            self.offer_pub = self.create_publisher(ReserveOffer, "/ev/reserve_offer", QOS_LATCHED)
+        self.offer_pub.publish(out)
+        asked = float(first_round.fr_scheduled_kw[: offer_kw.shape[0]].sum())
+        self.get_logger().info(
+            f"offered the TSO firm reserve for {self.host.n} EVs: {offer_kw.sum():.1f} of the "
+            f"{asked:.1f} kW·ticks scheduled in its first round"
+        )
 
     def _become_ready(self, prices: np.ndarray | None) -> None:
         """Observe tick 0 and only then announce /ev/dispatch (the DSO waits for it)."""

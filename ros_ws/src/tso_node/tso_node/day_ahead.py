@@ -77,9 +77,70 @@ class DayAheadPlanner:
         # one problem, one cache entry, for the node and the environment.
         return self.provider.result(self.forecast(day), day, int(self.scenario["n_ticks"]))
 
+    def replan(self, day: dt.date, offer_kw: np.ndarray) -> tuple[DayAheadResult, dict[str, Any]]:
+        """The second round of firm FR: ``day`` re-planned with the EVs' offer R̂ (T, n_agents)
+        (``tso_node.firm_replan`` through the provider's cache, as the environment does)."""
+        result, report, _, _ = self.provider.replanned_result(
+            self.forecast(day), day, offer_kw, int(self.scenario["n_ticks"])
+        )
+        return result, report
 
-def message_fields(result: DayAheadResult, scenario_name: str) -> dict[str, Any]:
-    """The fields of ``tsodso_msgs/DayAheadSchedule`` for ``result`` (matrices flattened)."""
+
+@dataclass
+class OfferBook:
+    """The EV hosts' firm reserve offers (``/ev/reserve_offer``) for one first-round schedule.
+
+    ``add`` takes one host's offer and returns why it was refused ('' when taken); a later offer
+    of the same host replaces its earlier one. ``offer_kw()`` is the (T, n_agents) offer, zero
+    for the agents no host offered (what the TSO may count on from them: nothing).
+    """
+
+    day: str
+    agent_ids: tuple[str, ...]
+    n_periods: int
+
+    def __post_init__(self) -> None:
+        self._col = {a: j for j, a in enumerate(self.agent_ids)}
+        self._by_host: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+    def add(self, host: str, day: str, n_periods: int, ev_ids: list[str], reserve_kw: Any) -> str:
+        if day != self.day:
+            return f"it answers {day or '(no day)'}, the TSO waits for offers for {self.day}"
+        flat = np.asarray(reserve_kw, dtype=float)
+        if n_periods != self.n_periods or flat.size != n_periods * len(ev_ids):
+            return (
+                f"it has {n_periods} periods x {len(ev_ids)} EVs in {flat.size} values, the "
+                f"schedule {self.n_periods} periods"
+            )
+        unknown = [a for a in ev_ids if a not in self._col]
+        if unknown:
+            return f"EV agent(s) {unknown[:5]} are not in the schedule"
+        if not np.isfinite(flat).all() or (flat < 0).any():
+            return "its reserve is not finite and >= 0"
+        cols = np.array([self._col[a] for a in ev_ids], dtype=int)
+        self._by_host[host] = (cols, flat.reshape(n_periods, len(ev_ids)))
+        return ""
+
+    def offered(self) -> set[str]:
+        """The agents some host offered for."""
+        return {self.agent_ids[j] for cols, _ in self._by_host.values() for j in cols}
+
+    @property
+    def complete(self) -> bool:
+        return len(self.offered()) == len(self.agent_ids)
+
+    def offer_kw(self) -> np.ndarray:
+        out = np.zeros((self.n_periods, len(self.agent_ids)))
+        for cols, r in self._by_host.values():
+            out[:, cols] = r
+        return out
+
+
+def message_fields(
+    result: DayAheadResult, scenario_name: str, final: bool = True
+) -> dict[str, Any]:
+    """The fields of ``tsodso_msgs/DayAheadSchedule`` for ``result`` (matrices flattened);
+    ``final`` False for a first round that awaits the EVs' firm offers."""
     flat = {
         name: np.ascontiguousarray(getattr(result, name), dtype=float).ravel()
         for name in ("lmp_gbp_per_mwh", "gen_mw", "gen_reserve_mw", "ev_reserve_kw")
@@ -89,6 +150,7 @@ def message_fields(result: DayAheadResult, scenario_name: str) -> dict[str, Any]
         "day": result.day,
         "period_s": float(result.period_s),
         "n_periods": int(result.n_periods),
+        "first_round": not final,
         "bus_names": list(result.bus_names),
         "dso_bus_index": int(result.dso_bus_index),
         "fr_price_gbp_per_mw_h": np.asarray(result.fr_price_gbp_per_mw_h, dtype=float),

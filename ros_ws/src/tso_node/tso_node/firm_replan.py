@@ -12,7 +12,10 @@ re-plans with it:
    units cover the rest and eqs. tso rocof, tso qss and tso nadir hold with R̂ alone;
 2. only where the committed units cannot cover it (that SOCP is infeasible): the commitment MIP
    again (``formulation.build`` with the EV groups aggregated, nadir cuts, as
-   ``commitment.solve_commitment`` builds it) with the same cap, then step 1 with its commitment.
+   ``commitment.solve_commitment`` builds it) with the same cap, keeping every unit the first
+   round committed (it may only start more), then step 1 with that commitment. Fixing the
+   commitment outside the hours with a shortfall is infeasible (units started for a shortfall
+   must respect their minimum up times and ramps; seen on the training day 2016-02-11).
 
 The LMPs and λ^FR are the duals of the re-planned SOCP (eqs. energy bal, dual_fr). Each agent's
 R̃' is its offer scaled by the share of the offer the TSO took, R̃'_i,t = R̂_i,t · R_ev,t /
@@ -78,6 +81,9 @@ def replan_day_ahead(
         )
     if (offer > first.ev_reserve_kw + 1e-6).any():
         raise ValueError("the reserve offer exceeds the first round's R̃; offer R̂ <= R̃")
+    # An offer within the resolution of R̃ is all of it (offers come floored to the resolution;
+    # the rest of the shortfall would make the TSO start units for a few W).
+    offer = np.where(offer >= first.ev_reserve_kw - OFFER_RESOLUTION_KW, first.ev_reserve_kw, offer)
     inp = day_inputs(case, forecast, day, first.first_period)
     ev_exact, _ = ev_blocks(forecast, T, False, ev_end_at_least_initial)
     cap_mw = ev_exact.kw_to_mw * offer.sum(axis=1)
@@ -92,6 +98,7 @@ def replan_day_ahead(
             case, inp, ev_mip, nadir=nadir_in_commitment, commitment_block=commitment_block_periods
         )
         m.ub[idx.ev.rev] = np.minimum(m.ub[idx.ev.rev], cap_mw)
+        m.lb[idx.y] = np.maximum(m.lb[idx.y], counts)  # keep the first round's units
         mip = solve_mip(m, time_limit_s, mip_gap)
         counts = np.rint(mip["x"][idx.y]).clip(0, None)
         sol = _capped_pricing(case, inp, ev_exact, counts, cap_mw)

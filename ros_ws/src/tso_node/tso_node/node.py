@@ -3,6 +3,10 @@
 At start (and whenever ``/clock`` crosses into a day that has no schedule yet) it solves the
 scenario's day with :mod:`tso_node.day_ahead`, writes ``day_ahead.json`` and figures into the run
 folder, and publishes the schedule (reliable, transient_local, depth 1, so late joiners get it).
+With firm FR (``ev.fr_delivery: firm``) that first round goes out with ``first_round`` true; the EV
+hosts answer on ``/ev/reserve_offer`` with what their EVs can hold (R̂), and once every agent has
+an offer (or ``firm_offer_wait_s`` has passed: the silent ones count as offering nothing) the
+TSO re-plans with them (:mod:`tso_node.firm_replan`) and publishes the final schedule.
 Services: ``/tso/solve_day_ahead`` (re-solve a day) and ``/tso/simulate_contingency`` (post-fault
 frequency of one period). Domain logic lives in the pure modules; this file only moves data.
 """
@@ -11,21 +15,30 @@ from __future__ import annotations
 
 import datetime as dt
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 from rcl_interfaces.msg import ParameterType
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from tso_node.day_ahead import DayAheadPlanner, message_fields, summary_lines
+from tso_node.day_ahead import DayAheadPlanner, OfferBook, message_fields, summary_lines
 from tso_node.fcuc import DayAheadResult
 from tso_node.figures import plot_day_ahead
 from tso_node.frequency import simulate_schedule_period
-from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, declare_parameters, spin_node
+from tsodso_core.ros import (
+    QOS_LATCHED,
+    QOS_LATCHED_OFFERS,
+    QOS_STREAM,
+    declare_parameters,
+    spin_node,
+)
 from tsodso_core.runfolder import write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
-from tsodso_msgs.msg import DayAheadSchedule
+from tsodso_msgs.msg import DayAheadSchedule, ReserveOffer
 from tsodso_msgs.srv import SimulateContingency, SolveDayAhead
 
 PARAMETERS = {
@@ -46,6 +59,11 @@ PARAMETERS = {
         -1.0,
         "relative MIP gap (negative = the scenario's tso.mip_gap)",
     ),
+    "firm_offer_wait_s": (
+        ParameterType.PARAMETER_DOUBLE,
+        120.0,
+        "firm FR: wall seconds to wait for every EV's offer before re-planning without them",
+    ),
 }
 PUBLISHED = "published /tso/day_ahead"  # the launcher starts the DSO on this log line
 
@@ -64,7 +82,17 @@ class TsoNode(Node):
             self.planner.mip_gap = float(p["mip_gap"])
         self.run_dir = Path(p["run_dir"]) if p["run_dir"] else None
         self.result: DayAheadResult | None = None
+        self.firm = self.scenario["ev"].get("fr_delivery", "priced") == "firm"
+        self.offer_wait_s = float(p["firm_offer_wait_s"])
+        self.offers: OfferBook | None = None  # firm FR: the offers for the first round out
+        self.offers_since = 0.0
         self.pub = self.create_publisher(DayAheadSchedule, "/tso/day_ahead", QOS_LATCHED)
+        if self.firm:
+            self.create_subscription(
+                ReserveOffer, "/ev/reserve_offer", self._on_offer, QOS_LATCHED_OFFERS
+            )
+            steady = RosClock(clock_type=ClockType.STEADY_TIME)  # /clock waits for the DSO
+            self.create_timer(1.0, self._on_offer_deadline, clock=steady)
         self.create_service(SolveDayAhead, "/tso/solve_day_ahead", self._on_solve)
         self.create_service(SimulateContingency, "/tso/simulate_contingency", self._on_contingency)
         self.create_subscription(Clock, "/clock", self._on_clock, QOS_STREAM)
@@ -73,29 +101,79 @@ class TsoNode(Node):
     def solve_and_publish(self, day: dt.date) -> DayAheadSchedule:
         self.get_logger().info(f"solving the day-ahead FC-UC for {day.isoformat()} ...")
         result = self.planner.solve(day)
-        self.result = result
-        msg = self._message(result)
-        self.pub.publish(msg)
         for line in summary_lines(result):
             self.get_logger().info(line)
+        if self.firm:  # the first round: the re-plan follows the EVs' offers (_replan)
+            self.result = result
+            self.offers = OfferBook(result.day, result.ev_agent_ids, result.n_periods)
+            self.offers_since = time.monotonic()
+            msg = self._message(result, final=False)
+            self.pub.publish(msg)
+            self._write(result, "_first_round")
+            self.get_logger().info(
+                f"first round for {result.day} out: waiting up to {self.offer_wait_s:.0f} s "
+                "for the EV hosts' firm reserve offers on /ev/reserve_offer"
+            )
+            return msg
+        return self._publish_final(result)
+
+    def _publish_final(self, result: DayAheadResult, note: str = "") -> DayAheadSchedule:
+        self.result = result
+        msg = self._message(result, final=True)
+        self.pub.publish(msg)
         self._write(result)
-        self.get_logger().info(f"{PUBLISHED} for {result.day}")
+        self.get_logger().info(f"{PUBLISHED} for {result.day}{note}")
         return msg
 
-    def _message(self, result: DayAheadResult) -> DayAheadSchedule:
+    def _replan(self) -> None:
+        """Firm FR: re-plan the first round with the offers in (zero for the silent agents)."""
+        book, self.offers = self.offers, None
+        missing = len(book.agent_ids) - len(book.offered())
+        if missing:
+            self.get_logger().warning(
+                f"no firm offer for {missing} of {len(book.agent_ids)} EV agents within "
+                f"{self.offer_wait_s:.0f} s: the TSO counts on no reserve from them"
+            )
+        result, report = self.planner.replan(dt.date.fromisoformat(book.day), book.offer_kw())
+        short = max(report["shortfall_mw"], default=0.0)
+        units = "re-committed" if report["recommitted"] else "commitment kept"
+        self._publish_final(
+            result,
+            f" (re-planned with the firm offers of {len(book.offered())} EV agents: shortfall "
+            f"up to {short:.3f} MW, {units}, {report['replan_s']:.1f} s)",
+        )
+
+    def _message(self, result: DayAheadResult, final: bool) -> DayAheadSchedule:
         msg = DayAheadSchedule()
-        for name, value in message_fields(result, self.scenario["name"]).items():
+        for name, value in message_fields(result, self.scenario["name"], final).items():
             setattr(msg, name, value)
         msg.header.stamp = self.get_clock().now().to_msg()
         return msg
 
-    def _write(self, result: DayAheadResult) -> None:
+    def _write(self, result: DayAheadResult, kind: str = "") -> None:
         if self.run_dir is None:
             return
         data = result.to_json_dict()
         suffix = "" if result.day == self.scenario["day"].isoformat() else f"_{result.day}"
-        write_json(self.run_dir / f"day_ahead{suffix}.json", data)
-        plot_day_ahead(data, self.run_dir / "figures")
+        write_json(self.run_dir / f"day_ahead{kind}{suffix}.json", data)
+        if not kind:
+            plot_day_ahead(data, self.run_dir / "figures")
+
+    def _on_offer(self, msg: ReserveOffer) -> None:
+        if self.offers is None:
+            return  # no first round awaits offers (a latched offer of an earlier round)
+        why = self.offers.add(
+            msg.host, msg.day, int(msg.n_periods), list(msg.ev_id), msg.reserve_kw
+        )
+        if why:
+            self.get_logger().warning(f"ignored the firm offer of host {msg.host!r}: {why}")
+            return
+        if self.offers.complete:
+            self._replan()
+
+    def _on_offer_deadline(self) -> None:
+        if self.offers is not None and time.monotonic() - self.offers_since > self.offer_wait_s:
+            self._replan()
 
     # --- callbacks --------------------------------------------------------------------------
     def _on_clock(self, msg: Clock) -> None:
@@ -115,6 +193,8 @@ class TsoNode(Node):
             day = dt.date.fromisoformat(request.day) if request.day else self.scenario["day"]
             response.schedule = self.solve_and_publish(day)
             response.success, response.message = True, f"solved {day.isoformat()}"
+            if self.firm:
+                response.message += " (first round: the re-plan follows on /tso/day_ahead)"
         except (ValueError, RuntimeError) as exc:
             response.success, response.message = False, str(exc)
         return response

@@ -33,6 +33,13 @@ def check_plan(scenario: dict[str, Any], mode: str = "run") -> None:
                 "key 'train.algo': the live graph trains la-dppo or dppo with train.epochs = 1 "
                 "(independent PPO trains offline: scripts/train --algo ppo)"
             )
+        if scenario["ev"].get("fr_delivery", "priced") == "firm":
+            raise PlanError(
+                "key 'ev.fr_delivery': the live graph trains with priced FR (with firm FR the "
+                "TSO re-plans each day with the hosts' offers, which the trainer's per-iteration "
+                "/tso/solve_day_ahead does not wait for); set ev.fr_delivery=priced, or train "
+                "firm FR offline (scripts/train --set ev.fr_delivery=firm)"
+            )
     ev = scenario["ev"]
     if ev["n_ev"] == 0:
         return

@@ -40,6 +40,15 @@ QOS_LATCHED = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
 )
 
+# The TSO's reader of /ev/reserve_offer (each host publishes its offer with QOS_LATCHED): deep
+# enough to hold one offer from each of up to 1000 hosts (one per EV at 700 EVs) at once.
+QOS_LATCHED_OFFERS = QoSProfile(
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+
 
 class NodeFinished(Exception):  # noqa: N818 (a clean end, not an error)
     """Raised in a callback when the node's work is done: ``spin_node`` then exits 0."""

@@ -309,7 +309,8 @@ class VectorEnvCore:
             raise RuntimeError("the provider returned a schedule for other agents or horizon")
         fleet_day = FleetDay(self.fleet.limits, plan)
         if self.fr_delivery == "firm":  # the EVs offer R̂, the TSO re-plans, the EVs hold that
-            offer = fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks).reserve_kw
+            r_first = schedule.fr_scheduled_kw
+            offer = fleet_day.firm_plan(r_first, self.n_ticks).offer_kw(r_first)
             forecast = self.fleet.forecast(plan)
             schedule = self.provider.replanned_schedule(forecast, day, offer, self.n_ticks)
             fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks)

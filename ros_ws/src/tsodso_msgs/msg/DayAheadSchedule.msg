@@ -9,6 +9,9 @@ string scenario                        # scenario name
 string day                             # scheduled day, ISO date (YYYY-MM-DD)
 float64 period_s                       # length of one period (900 s = 15 min)
 uint32 n_periods                       # periods in the day (96)
+bool first_round                       # true: firm FR's first round, awaiting the EVs' reserve
+                                       # offers (/ev/reserve_offer, ev.fr_delivery: firm); the
+                                       # re-planned, final schedule follows (false: final)
 
 string[] bus_names                     # transmission buses (case numbering, "1".."6")
 float64[] lmp_gbp_per_mwh              # [n_periods x n_buses] nodal-balance duals (eq. energy bal)
