@@ -205,7 +205,7 @@ class VectorEnvCore:
         self.dso: DsoDay | None = None
         self.fleet_day: FleetDay | None = None
         self.schedule: DaySchedule | None = None
-        self.firm_offer_kw: np.ndarray | None = None  # firm FR: the EVs' offer R̂ of this day
+        self.firm_offer_kw: np.ndarray | None = None  # firm FR: FirmReserve.offer_kw of the day
         self.day: dt.date | None = None
         self.last_result: TickResult | None = None
         self.last_dispatch: Dispatch | None = None
@@ -308,7 +308,7 @@ class VectorEnvCore:
         if schedule.agent_ids != self.agent_ids or schedule.n_periods < self.n_ticks:
             raise RuntimeError("the provider returned a schedule for other agents or horizon")
         fleet_day = FleetDay(self.fleet.limits, plan)
-        if self.fr_delivery == "firm":  # the EVs offer R̂, the TSO re-plans, the EVs hold that
+        if self.fr_delivery == "firm":  # the EVs offer, the TSO re-plans, the EVs hold that
             r_first = schedule.fr_scheduled_kw
             offer = fleet_day.firm_plan(r_first, self.n_ticks).offer_kw(r_first)
             forecast = self.fleet.forecast(plan)
