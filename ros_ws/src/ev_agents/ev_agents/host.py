@@ -26,6 +26,7 @@ from ev_agents.observation import OBS_LAYOUT, observe
 from ev_agents.rules import make_rule_policy
 from tsodso_core.clock import TICK_H, tick_time
 from tsodso_core.fleet import fleet_from_scenario
+from tsodso_core.scenario import firm_fr
 
 RULE_PREFIX = "rule:"
 EV_COLUMNS = (
@@ -201,7 +202,7 @@ class EvHost:
     def set_schedule(self, schedule: HostSchedule) -> None:
         """Take the TSO's day-ahead signals; with ``ev.fr_delivery: firm`` hold R̃ from now on."""
         self.schedule = schedule
-        if self.scenario["ev"].get("fr_delivery", "priced") == "firm" and not self.fleet_day.done:
+        if firm_fr(self.scenario) and not self.fleet_day.done:
             self.fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks)
 
     @property

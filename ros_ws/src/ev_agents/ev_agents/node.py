@@ -43,7 +43,7 @@ from tsodso_core.ros import (
     spin_node,
 )
 from tsodso_core.runfolder import CsvAppender, write_json
-from tsodso_core.scenario import ScenarioError, load_scenario
+from tsodso_core.scenario import ScenarioError, firm_fr, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState, ReserveOffer
 from tsodso_msgs.srv import LoadPolicy
 
@@ -191,7 +191,7 @@ class EvHostNode(Node):
 
     def _offer(self, msg: DayAheadSchedule, first_round: HostSchedule) -> None:
         """Answer a first-round schedule on /ev/reserve_offer with R̂ of its R̃ (firm FR)."""
-        if self.host.scenario["ev"].get("fr_delivery", "priced") != "firm":
+        if not firm_fr(self.host.scenario):
             self.get_logger().warning(
                 f"a first-round /tso/day_ahead for {msg.day} asks for firm offers, but this "
                 "host runs ev.fr_delivery=priced: waiting for the final schedule"

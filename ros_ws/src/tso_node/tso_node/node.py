@@ -37,7 +37,7 @@ from tsodso_core.ros import (
     spin_node,
 )
 from tsodso_core.runfolder import write_json
-from tsodso_core.scenario import ScenarioError, load_scenario
+from tsodso_core.scenario import ScenarioError, firm_fr, load_scenario
 from tsodso_msgs.msg import DayAheadSchedule, ReserveOffer
 from tsodso_msgs.srv import SimulateContingency, SolveDayAhead
 
@@ -82,7 +82,7 @@ class TsoNode(Node):
             self.planner.mip_gap = float(p["mip_gap"])
         self.run_dir = Path(p["run_dir"]) if p["run_dir"] else None
         self.result: DayAheadResult | None = None
-        self.firm = self.scenario["ev"].get("fr_delivery", "priced") == "firm"
+        self.firm = firm_fr(self.scenario)
         self.offer_wait_s = float(p["firm_offer_wait_s"])
         self.offers: OfferBook | None = None  # firm FR: the offers for the first round out
         self.offers_since = 0.0

@@ -13,6 +13,7 @@ from typing import Any
 from ev_agents.host import PolicyRefusedError, load_checked_policy
 from tsodso_core.fleet import fleet_from_scenario
 from tsodso_core.launcher import NodeSpec
+from tsodso_core.scenario import firm_fr
 
 
 class PlanError(ValueError):
@@ -33,7 +34,7 @@ def check_plan(scenario: dict[str, Any], mode: str = "run") -> None:
                 "key 'train.algo': the live graph trains la-dppo or dppo with train.epochs = 1 "
                 "(independent PPO trains offline: scripts/train --algo ppo)"
             )
-        if scenario["ev"].get("fr_delivery", "priced") == "firm":
+        if firm_fr(scenario):
             raise PlanError(
                 "key 'ev.fr_delivery': the live graph trains with priced FR (with firm FR the "
                 "TSO re-plans each day with the hosts' offers, which the trainer's per-iteration "

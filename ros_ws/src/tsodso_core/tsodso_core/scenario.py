@@ -421,6 +421,11 @@ def _set_dotted(raw: Any, dotted: str, value: Any, source: str) -> None:
     node[keys[-1]] = value
 
 
+def firm_fr(scenario: Mapping[str, Any]) -> bool:
+    """Does the scenario hold FR firm (``ev.fr_delivery: firm``; the default is ``priced``)?"""
+    return (scenario.get("ev") or {}).get("fr_delivery", "priced") == "firm"
+
+
 def dump_scenario(resolved: Mapping[str, Any]) -> str:
     """YAML text of a resolved scenario (dates as ISO strings), for the run folder's config.yaml."""
 
