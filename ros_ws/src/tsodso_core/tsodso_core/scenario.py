@@ -98,9 +98,9 @@ SCHEMA: dict[str, Field] = {
         ),
         fr_delivery=Field(
             str,
-            "priced: an FR shortfall costs κ (the paper's reward); firm: every EV holds the most "
-            "of the TSO's R̃ it physically can and keeps its energy where it can go on holding "
-            "it (real-time TSO-FR coordination; README, ev.fr_delivery)",
+            "priced: an FR shortfall costs κ (the paper's reward); firm: real-time TSO-FR "
+            "coordination, the EVs offer the most of the TSO's R̃ they can hold, the TSO "
+            "re-plans with the offers, and every EV holds the re-plan (README, ev.fr_delivery)",
             default="priced",
             choices=("priced", "firm"),
         ),
