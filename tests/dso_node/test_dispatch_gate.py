@@ -100,3 +100,84 @@ def test_a_stray_publisher_does_not_stand_in_for_a_planned_host() -> None:
     # a host outside the plan (any node name) is counted
     assert hosts_announced(["fake_host"], [], ["lockstep_peers"])
     assert not hosts_announced(["fake_host"], [], [])
+
+
+LIMITS = {"ev0000": (7.0, 7.7), "ev0001": (7.0, 7.7), "ev0002": (11.0, 12.0)}
+
+
+def test_power_must_be_physically_possible_whatever_the_sender() -> None:
+    from dso_node.dispatch_gate import OVER_LIMIT, POWER_UNPLUGGED
+
+    gate = DispatchGate(["ev_host_home"], GROUPS, range(1, 34), limits=LIMITS)
+    ids = ["ev0000", "ev0001"]
+    ok = _fields([18, 18], p=[7.0, -7.0])
+    ok["q_kvar"] = [3.0, 0.0]
+    assert gate.check("ev_host_home", ids, ok) == ""
+    unplugged = _fields([18, 18], p=[0.0, 1.0])
+    unplugged["connected"] = [True, False]
+    assert gate.check("ev_host_home", ids, unplugged) == POWER_UNPLUGGED
+    assert gate.check("ev_host_home", ids, _fields([18, 18], p=[7.01, 0.0])) == OVER_LIMIT
+    over_s = _fields([18, 18], p=[7.0, 0.0])
+    over_s["q_kvar"] = [3.3, 0.0]  # 7² + 3.3² > 7.7²
+    assert gate.check("ev_host_home", ids, over_s) == OVER_LIMIT
+    reserve = _fields([18, 18], p=[-6.0, 0.0])
+    reserve["fr_kw"] = [1.5, 0.0]  # P - R = -7.5 < -P̄: no room to raise output by R
+    assert gate.check("ev_host_home", ids, reserve) == OVER_LIMIT
+
+
+def _message(keystore, host: str, tick: int, run: str, signer: str | None = None):
+    from types import SimpleNamespace
+
+    from tsodso_core.signed import DISPATCH, dispatch_digest, seal
+    from tsodso_core.signing import Signer
+
+    msg = SimpleNamespace(
+        header=SimpleNamespace(stamp=SimpleNamespace(sec=0, nanosec=0)),
+        tick=tick,
+        host=host,
+        policy_sha256="p",
+        ev_id=["ev0000"],
+        run_id="",
+        payload_sha256="",
+        signature="",
+        **_fields([18], p=[2.0]),
+    )
+    key = Signer.from_keystore(keystore, signer or host)
+    seal(msg, key, DISPATCH, run, tick, dispatch_digest)
+    return msg
+
+
+def test_signed_mode_settles_only_the_hosts_own_signature_for_this_run_and_tick(tmp_path) -> None:
+    from tsodso_core.signing import (
+        DIGEST_MISMATCH,
+        NOT_OPEN,
+        OTHER_RUN,
+        UNSIGNED,
+        WRONG_KEY,
+        Verifier,
+        init_keystore,
+        new_run_id,
+    )
+
+    keys = tmp_path / "keys"
+    init_keystore(keys, ["ev_host_home", "ev_host_office", "rogue"])
+    gate = DispatchGate(
+        ["ev_host_home"], GROUPS, range(1, 34), LIMITS, verifier=Verifier.from_keystore(keys)
+    )
+    run = new_run_id()
+    assert gate.check_message(_message(keys, "ev_host_home", 3, run), run, 3) == ""
+    forged = _message(keys, "ev_host_home", 3, run, signer="rogue")  # copies name, ids, bus
+    assert gate.check_message(forged, run, 3) == WRONG_KEY
+    assert gate.check_message(_message(keys, "ev_host_home", 4, run), run, 3) == NOT_OPEN
+    assert gate.check_message(_message(keys, "ev_host_home", 2, run), run, 3) == NOT_OPEN
+    replay = _message(keys, "ev_host_home", 3, new_run_id())  # recorded in another run
+    assert gate.check_message(replay, run, 3) == OTHER_RUN
+    tampered = _message(keys, "ev_host_home", 3, run)
+    tampered.p_kw = [-2.0]
+    assert gate.check_message(tampered, run, 3) == DIGEST_MISMATCH
+    unsigned = _message(keys, "ev_host_home", 3, run)
+    unsigned.signature = ""
+    assert gate.check_message(unsigned, run, 3) == UNSIGNED
+    # Without a verifier (run.security: off) names decide, as before.
+    open_gate = DispatchGate(["ev_host_home"], GROUPS, range(1, 34), LIMITS)
+    assert open_gate.check_message(forged, "", 3) == ""

@@ -124,3 +124,25 @@ def launch(tmp_path: Path) -> Iterator[Callable[..., Launch]]:
     yield start
     for run in started:
         run.stop()
+
+
+@pytest.fixture
+def topology_of():
+    """``topology_of(n_hosts, multicast)``: namespaces deleted after the test, whatever happens."""
+    import netns
+
+    why = netns.available()
+    if why is not None:
+        pytest.skip(f"edge tests need network namespaces: {why}")
+    made: list[netns.Topology] = []
+
+    def make(n_hosts: int, multicast: bool = True) -> netns.Topology:
+        netns.sweep()
+        t = netns.Topology(n_hosts, multicast=multicast)
+        made.append(t)
+        t.__enter__()
+        return t
+
+    yield make
+    for t in made:
+        t.close()

@@ -3,7 +3,8 @@
 The DSO side (``scripts/launch.py`` with every EV host in ``run.external_hosts``) runs in the
 topology's core namespace; each EV host runs alone (``scripts/launch.py --host NAME``) in its
 own namespace with a run folder of its own, as on another machine. Readers of the DSO's log
-give each tick's wall time and the ticks a host missed.
+give each tick's wall time and the ticks a host missed. Each machine gets a keystore of its own
+(run.security: signed, the default): every party's public key and only its own private keys.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import contextlib
 import itertools
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -101,6 +103,24 @@ def env_for(discovery: Mapping[str, str] | None) -> dict[str, str]:
     return env
 
 
+def machine_keystores(folder: Path, machines: Mapping[str, Sequence[str]]) -> dict[str, Path]:
+    """One keystore per machine (``scripts/keys init`` once, then split as an operator would):
+    ``folder/<machine>`` holds ``public/`` of all and ``private/`` of that machine's parties."""
+    from tsodso_core.signing import OPERATOR, init_keystore
+
+    master = folder / "master"
+    init_keystore(master, [p for parties in machines.values() for p in parties] + [OPERATOR])
+    out = {}
+    for machine, parties in machines.items():
+        ks = folder / machine
+        shutil.copytree(master / "public", ks / "public", dirs_exist_ok=True)
+        (ks / "private").mkdir(parents=True, exist_ok=True, mode=0o700)
+        for party in parties:
+            shutil.copy2(master / "private" / f"{party}.pem", ks / "private" / f"{party}.pem")
+        out[machine] = ks
+    return out
+
+
 class EdgeRun:
     """The DSO side in ``topo.core``, host ``i`` of :data:`HOSTS` in ``topo.host(i)``."""
 
@@ -120,15 +140,30 @@ class EdgeRun:
         folder.mkdir(parents=True, exist_ok=True)
         env = env_for(discovery)
         external = "run.external_hosts=[" + ",".join(HOSTS) + "]"
+        machines = {"core": ["dso_node", "tso_node", "lapg_trainer"]} | {h: [h] for h in HOSTS}
+        self.keystores = machine_keystores(folder / "keys", machines)
+        keys = {m: ("--set", f"run.keystore={ks}") for m, ks in self.keystores.items()}
         core = launch_argv(
-            *args, *core_args, "--set", external, out_dir=folder / "core", scenario=scenario
+            *args,
+            *core_args,
+            "--set",
+            external,
+            *keys["core"],
+            out_dir=folder / "core",
+            scenario=scenario,
         )
         self.core = Proc(topo.wrap(topo.core, core), env, folder / "core.log")
         self._host_argv = [
             topo.wrap(
                 topo.host(i),
                 launch_argv(
-                    *args, *host_args, "--host", name, out_dir=folder / name, scenario=scenario
+                    *args,
+                    *host_args,
+                    *keys[name],
+                    "--host",
+                    name,
+                    out_dir=folder / name,
+                    scenario=scenario,
                 ),
             )
             for i, name in enumerate(HOSTS)

@@ -1,7 +1,8 @@
 """The DSO's lockstep with EV hosts and its TSO price source, against test-side peers over DDS.
 
 The test process plays the TSO (a latched /tso/day_ahead) and one external EV host that answers
-/clock with an /ev/dispatch for ticks 0-2 and then goes silent, as a crashed host would.
+/clock with an /ev/dispatch for ticks 0-2 and then goes silent, as a crashed host would. Neither
+signs (run.security: off here; signatures are tests/graph/test_signed_graph.py's).
 """
 
 from __future__ import annotations
@@ -91,6 +92,8 @@ def test_lockstep_with_a_host_that_dies_and_tso_prices(launch, peers) -> None:
         "run.dispatch_deadline_s=1.0",
         "--set",
         "run.wait_for_subscribers=1",
+        "--set",
+        "run.security=off",  # the test's TSO and host sign nothing (tests/graph/test_signed_graph)
     )
     assert wait_until(
         lambda: len(states) >= 5 or run.proc.poll() is not None,

@@ -76,26 +76,6 @@ else:
 """
 
 
-@pytest.fixture
-def topology_of():
-    """``topology_of(n_hosts, multicast)``: namespaces deleted after the test, whatever happens."""
-    why = netns.available()
-    if why is not None:
-        pytest.skip(f"edge tests need network namespaces: {why}")
-    made: list[netns.Topology] = []
-
-    def make(n_hosts: int, multicast: bool = True) -> netns.Topology:
-        netns.sweep()
-        t = netns.Topology(n_hosts, multicast=multicast)
-        made.append(t)
-        t.__enter__()
-        return t
-
-    yield make
-    for t in made:
-        t.close()
-
-
 def _multicast_crosses(topo: netns.Topology) -> bool:
     """Does a UDP datagram to 239.255.0.1 from host 0 reach the core namespace?"""
     recv = [sys.executable, "-c", MC_PROBE, "recv", topo.core_ip]

@@ -28,9 +28,11 @@ def test_rows_saved_with_the_state_are_appended_once_after_a_kill(ros_domain, tm
     import rclpy
 
     from ev_agents.node import EvHostNode
+    from tsodso_core.signing import init_keystore
 
+    init_keystore(tmp_path / "keys", ["ev_host"])  # run.security: signed (the default)
     args = ["--ros-args", "-p", f"scenario:={SCENARIO}", "-p", f"run_dir:={tmp_path}"]
-    args += ["-p", "stations:=office"]
+    args += ["-p", "stations:=office", "-p", f"keystore:={tmp_path / 'keys'}"]
     rclpy.init(args=args)
     try:
         first = EvHostNode()

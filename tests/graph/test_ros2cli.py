@@ -3,9 +3,10 @@
 One graph (TSO, DSO, two EV hosts, paced at 60 simulated s per wall s) serves every check, each
 a ``ros2 ... --no-daemon`` subprocess in the graph's ROS domain: the node and topic lists, a
 settled /dso/grid_state by field name, the QoS the README states, a read-only parameter that
-``ros2 param set`` cannot change, a policy swap seen in the next dispatch's hash, a refused
-path, the TSO's contingency service, and an interface definition. Skips where no ``ros2`` is
-on PATH (scripts/bootstrap --with-ros2cli installs it for the wheels).
+``ros2 param set`` cannot change, an unsigned ``ros2 service call`` to swap a policy refused
+(run.security: signed), a swap signed by ``scripts/load-policy`` seen in the next dispatch's
+hash, a refused path, the TSO's contingency service, and an interface definition. Skips where
+no ``ros2`` is on PATH (scripts/bootstrap --with-ros2cli installs it for the wheels).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -33,8 +35,8 @@ DISCOVERY = ["--no-daemon", "--spin-time", "3"]
 class Ros2:
     """The ``ros2`` command, run in one ROS domain (with localhost discovery)."""
 
-    def __init__(self, exe: str, env: dict[str, str]) -> None:
-        self.exe, self.env = exe, env
+    def __init__(self, exe: str, env: dict[str, str], keystore: Path | None = None) -> None:
+        self.exe, self.env, self.keystore = exe, env, keystore
 
     def __call__(self, *args: str, timeout_s: float = 60.0) -> str:
         """stdout and stderr of ``ros2 args...``; a non-zero exit fails the test."""
@@ -66,10 +68,10 @@ class Ros2:
 
 def _response(out: str, field: str) -> str:
     """One field of a ``ros2 service call`` response (its repr line)."""
-    match = re.search(rf"\b{field}=('(?:[^'\\]|\\.)*'|[^,)]+)", out)
+    match = re.search(rf"""\b{field}=('(?:[^'\\]|\\.)*'|"(?:[^"\\]|\\.)*"|[^,)]+)""", out)
     assert match, f"no {field} in:\n{out}"
     value = match.group(1)
-    return value[1:-1] if value.startswith("'") else value
+    return value[1:-1] if value[:1] in ("'", '"') else value
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +122,7 @@ def ros2(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Ros2]:
                 run.stop()
                 run.wait(30)
                 pytest.fail(f"the graph did not settle tick 0 in 240 s:\n{run.output}")
-            yield Ros2(exe, dict(os.environ))
+            yield Ros2(exe, dict(os.environ), run.run_dir_guess() / "keys")
         finally:
             run.stop()
 
@@ -174,19 +176,29 @@ def test_parameters_fixed_at_start_are_read_only(ros2: Ros2) -> None:
     assert "Read only: true" in described and "Max value: 96" in described
 
 
+def _load_policy(ros2: Ros2, path: str) -> tuple[int, str]:
+    """scripts/load-policy (the operator's signed request) for ev_host_home: exit, output."""
+    cmd = [sys.executable, "-m", "tsodso_bringup.load_policy", "--host", "ev_host_home"]
+    cmd += ["--keystore", str(ros2.keystore), path]
+    done = subprocess.run(cmd, env=ros2.env, capture_output=True, text=True, timeout=60)
+    return done.returncode, done.stdout + done.stderr
+
+
 def test_policy_swap_and_refusal_through_load_policy(ros2: Ros2, tmp_path: Path) -> None:
     srv = ("service", "call", "/ev_host_home/load_policy", "tsodso_msgs/srv/LoadPolicy")
+    unsigned = ros2(*srv, f"{{path: '{SHIPPED}'}}")  # run.security: signed refuses it
+    assert _response(unsigned, "success") == "False", unsigned
+    assert "only 'operator' may swap" in _response(unsigned, "message")
+    old_sha = _response(unsigned, "policy_sha256")  # the rule still live
     outside = tmp_path / SHIPPED
     shutil.copyfile(REPO / "policies" / SHIPPED, outside)
-    refused = ros2(*srv, f"{{path: '{outside}'}}")
-    assert _response(refused, "success") == "False", refused
-    assert "outside the policy directory" in _response(refused, "message")
-    old_sha = _response(refused, "policy_sha256")  # the rule still live
-    swapped = ros2(*srv, f"{{path: '{SHIPPED}'}}")
-    assert _response(swapped, "success") == "True", swapped
-    new_sha = _response(swapped, "policy_sha256")
-    live_at = int(_response(swapped, "message").rsplit("goes live at tick ", 1)[1])
-    assert new_sha != old_sha
+    code, refused = _load_policy(ros2, str(outside))
+    assert code == 1 and "outside the policy directory" in refused, refused
+    code, swapped = _load_policy(ros2, SHIPPED)
+    assert code == 0, swapped
+    live_at = int(re.search(r"goes live at tick (\d+)", swapped).group(1))
+    new_sha = re.search(r"live policy ([0-9a-f]{12})", swapped).group(1)
+    assert not old_sha.startswith(new_sha)
     # The next dispatch of that host from the announced tick carries the new hash.
     dispatch = ros2(
         "topic",
@@ -199,7 +211,7 @@ def test_policy_swap_and_refusal_through_load_policy(ros2: Ros2, tmp_path: Path)
         timeout_s=90.0,
     )
     msg = yaml.safe_load(dispatch.split("\n---")[0])
-    assert msg["host"] == "ev_host_home" and msg["policy_sha256"] == new_sha, dispatch
+    assert msg["host"] == "ev_host_home" and msg["policy_sha256"].startswith(new_sha), dispatch
 
 
 def test_contingency_service_and_interfaces(ros2: Ros2) -> None:

@@ -1,10 +1,11 @@
 """Episode control through the graph: a DSO in train mode runs only the days asked on /dso/run_day.
 
 A real dso_node process in train mode; the test process plays the trainer (the /dso/run_day
-client) and the TSO (a /tso/solve_day_ahead service answering a schedule of the asked day), and
-listens to /clock and /dso/grid_state. Before any request the DSO runs nothing; malformed and
-out-of-order requests are refused with their cause and run nothing; an accepted request runs
-exactly that day; the final request (no day) ends the DSO.
+client) and the TSO (a /tso/solve_day_ahead service answering a schedule of the asked day, signed
+with the TSO's key as run.security: signed asks), and listens to /clock and /dso/grid_state.
+Before any request the DSO runs nothing; malformed and out-of-order requests are refused with
+their cause and run nothing; an accepted request runs exactly that day; the final request (no
+day) ends the DSO.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ def _start_dso(tmp_path: Path) -> subprocess.Popen:
                 "run_dir": "",
                 "n_ticks": N_TICKS,
                 "train_mode": True,
+                "keystore": str(tmp_path / "keys"),
             }
         }
     }
@@ -51,15 +53,19 @@ def _start_dso(tmp_path: Path) -> subprocess.Popen:
 
 
 @pytest.fixture
-def peer(ros_domain: int):
+def peer(ros_domain: int, tmp_path: Path):
     """The trainer's client, the TSO's service and listeners of the DSO's streams."""
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
 
+    from tsodso_core.signed import DAY_AHEAD, day_ahead_digest, seal
+    from tsodso_core.signing import Signer, init_keystore, new_run_id
     from tsodso_msgs.msg import DayAheadSchedule, GridState
     from tsodso_msgs.srv import RunDay, SolveDayAhead
 
+    init_keystore(tmp_path / "keys", ["dso_node", "tso_node"])
+    tso_key = Signer.from_keystore(tmp_path / "keys", "tso_node")
     rclpy.init()
     node = rclpy.create_node("run_day_peer")
     reliable = QoSProfile(
@@ -79,6 +85,7 @@ def peer(ros_domain: int):
             dso_bus_index=DSO_BUS_INDEX,
         )
         res.schedule.lmp_gbp_per_mwh = LMP.ravel()
+        seal(res.schedule, tso_key, DAY_AHEAD, new_run_id(), 1, day_ahead_digest)
         return res
 
     node.create_service(SolveDayAhead, "/tso/solve_day_ahead", solve)

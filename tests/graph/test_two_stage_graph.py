@@ -1,11 +1,12 @@
 """The whole two-stage graph through the launcher: TSO → DSO → EV hosts, over DDS.
 
-One paced run exercises, in order: the DSO joining after the TSO latched its schedule and buying
-at its LMP; every tick dispatched by every host; policy files refused (outside the policy
-directory, wrong observation layout) with the old policy still live; a swap through
-``~/load_policy`` and one through the ``policy_path`` parameter, each changing the hash from the
-next tick with no tick missed; a host killed mid-run, the DSO going on, and the restarted host
-rejoining at the current tick.
+One paced run (run.security: signed, the default) exercises, in order: the DSO joining after the
+TSO latched its schedule and buying at its LMP; every tick dispatched by every host; policy swaps
+refused with the old policy still live: unsigned, signed with another key than the operator's,
+the ``policy_path`` parameter (it carries no signature), then signed by the operator but outside
+the policy directory or of the wrong observation layout; a swap of each host through a signed
+``~/load_policy``, each changing the hash from the next tick with no tick missed; a host killed
+mid-run, the DSO going on, and the restarted host rejoining at the current tick.
 """
 
 from __future__ import annotations
@@ -105,6 +106,14 @@ def peer(ros_domain: int):
     p.close()
 
 
+def _signed(keystore: Path, host: str, path: str, party: str = "operator"):
+    """A ~/load_policy request signed by ``party``'s key of the run's keystore."""
+    from tsodso_bringup.load_policy import signed_request
+    from tsodso_core.signing import Signer
+
+    return signed_request(Signer.from_keystore(keystore, party), host, path, time.time_ns())
+
+
 def _hashes(dispatch: list, host: str) -> dict[int, str]:
     return {int(m.tick): m.policy_sha256 for m in dispatch if m.host == host}
 
@@ -174,17 +183,41 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
         assert full.nadir_hz >= limit - 1e-3 and full.rocof_hz_per_s <= sched.rocof_limit_hz_per_s
         assert half.nadir_hz < full.nadir_hz and len(full.time_s) == len(full.frequency_hz) > 100
         assert full.nadir_limit_hz == pytest.approx(limit)
-        # Refused: outside the policy directory, and a checkpoint of another observation layout.
+        keys = run.run_dir_guess() / "keys"
+        old_sha = _hashes(peer.dispatch, "ev_host_home")[0]
+        # Refused, whatever the file: unsigned; signed by a host's key claiming the operator;
+        # a replay of a request obeyed by another host; the parameter.
+        forged = _signed(keys, "ev_host_home", good.name, party="ev_host_office")
+        forged.signer = "operator"
+        other_host = _signed(keys, "ev_host_office", good.name)
+        for request, why in (
+            (LoadPolicy.Request(path=good.name), "only 'operator'"),
+            (forged, "signed with another key"),
+            (other_host, "payload does not match"),
+        ):
+            reply = peer.call(LoadPolicy, "/ev_host_home/load_policy", request)
+            assert not reply.success and why in reply.message, reply.message
+            assert reply.policy_sha256 == old_sha  # the old policy is still the live one
+        param = Parameter(
+            name="policy_path",
+            value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=good.name),
+        )
+        result = peer.call(
+            SetParameters,
+            "/ev_host_office/set_parameters",
+            SetParameters.Request(parameters=[param]),
+        )
+        assert not result.results[0].successful and "signature" in result.results[0].reason
+        # Signed, but refused: outside the policy directory, another observation layout.
         for path, why in ((outside, "outside the policy directory"), (bad, "layout")):
             reply = peer.call(
-                LoadPolicy, "/ev_host_home/load_policy", LoadPolicy.Request(path=str(path))
+                LoadPolicy, "/ev_host_home/load_policy", _signed(keys, "ev_host_home", str(path))
             )
             assert not reply.success and why in reply.message, reply.message
-        old_sha = _hashes(peer.dispatch, "ev_host_home")[0]
         assert reply.policy_sha256 == old_sha  # the old policy is still the live one
-        # Swap through the service ...
+        # Swap through the service, signed by the operator ...
         reply = peer.call(
-            LoadPolicy, "/ev_host_home/load_policy", LoadPolicy.Request(path=good.name)
+            LoadPolicy, "/ev_host_home/load_policy", _signed(keys, "ev_host_home", good.name)
         )
         assert reply.success, reply.message
         swapped_at = peer.tick()
@@ -199,17 +232,11 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
             GetParameters.Request(names=["policy_path"]),
         )
         assert got.values[0].string_value == good.name  # the parameter follows the service
-        # ... and through the policy_path parameter of the other host.
-        param = Parameter(
-            name="policy_path",
-            value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=str(good)),
+        # ... and the other host, its parameter following.
+        reply = peer.call(
+            LoadPolicy, "/ev_host_office/load_policy", _signed(keys, "ev_host_office", good.name)
         )
-        result = peer.call(
-            SetParameters,
-            "/ev_host_office/set_parameters",
-            SetParameters.Request(parameters=[param]),
-        )
-        assert result.results[0].successful, result.results[0].reason
+        assert reply.success, reply.message
         param_at = peer.tick()
         # Kill the office host (its whole process group) and check the DSO goes on.
         assert wait_until(lambda: peer.tick() >= param_at + 3, 60, peer.spin)
@@ -259,7 +286,7 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
     assert all(h == old_sha for t, h in home.items() if t < switch)
     assert all(h == new_sha for t, h in home.items() if t >= switch)
     assert switch == live_at >= swapped_at  # the tick the host announced, the next it ran
-    # The office host swapped by parameter, died, and came back for the last ticks.
+    # The office host swapped by the service, died, and came back for the last ticks.
     office_switch = min(t for t, h in office.items() if h == new_sha)
     assert param_at <= office_switch <= param_at + 3  # from the next tick it ran (peer may lag)
     # ... and the restarted host resumed with the policy that was live when it died.

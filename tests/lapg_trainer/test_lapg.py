@@ -129,11 +129,13 @@ def test_agent_memories_round_trip() -> None:
 
 
 def test_upload_bytes() -> None:
-    """host and agent id (4 + len + NUL each), k 4, array 4 + 4·P, norm 8, n 4, forced 1."""
-    assert (
-        upload_request_bytes("ev0001", 10, "home") == (4 + 4 + 1) + (4 + 6 + 1) + 4 + 44 + 8 + 4 + 1
-    )
-    assert math.isclose(upload_request_bytes("x", 0), 32)
+    """host and agent id (4 + len + NUL each), k 4, array 4 + 4·P, norm 8, n 4, forced 1, and
+    the signature's run id, digest and signature (4 + len + NUL each: 32, 64, 128 hex)."""
+    sig = (4 + 32 + 1) + (4 + 64 + 1) + (4 + 128 + 1)
+    fixed = (4 + 4 + 1) + (4 + 6 + 1) + 4 + 44 + 8 + 4 + 1
+    assert upload_request_bytes("ev0001", 10, "home") == fixed + sig
+    assert upload_request_bytes("ev0001", 10, "home", signed=False) == fixed + 3 * 5
+    assert math.isclose(upload_request_bytes("x", 0, signed=False), 32 + 15)
 
 
 def test_the_step_bound_scales_adams_step_back_along_its_direction() -> None:

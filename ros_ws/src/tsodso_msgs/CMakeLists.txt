@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/PolicyParameters.msg"
   "msg/LapgReport.msg"
   "msg/ReserveOffer.msg"
+  "msg/RunAnnouncement.msg"
   "srv/SolveDayAhead.srv"
   "srv/SimulateContingency.srv"
   "srv/LoadPolicy.srv"

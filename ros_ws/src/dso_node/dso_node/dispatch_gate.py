@@ -1,10 +1,17 @@
 """Which ``/ev/dispatch`` messages the DSO may settle: application-level access control.
 
 Pure (no rclpy). Anyone on the DDS domain can publish on ``/ev/dispatch`` (without DDS security,
-see docs/deployment.md); the DSO settles a dispatch only if it comes from a host it expects and
-every EV in it belongs to that host's group, at that EV's bus. Everything else is rejected,
-counted per (host, cause) and never settled, so a stray or misconfigured publisher cannot move
-power on the feeder or take an expected host's place.
+see docs/security.md). The DSO settles a dispatch only if
+
+* it comes from a host it expects, and every EV in it belongs to that host's group, at that EV's
+  bus (names, ids and buses: anyone can copy them, so this stops honest mistakes only);
+* it is physically plausible: no power for an EV the host itself reports unplugged, and P and
+  P² + Q² within the EV's charger limits P̄ and S̄ (whatever the signature);
+* with ``run.security: signed``, it is signed with that host's key (:mod:`tsodso_core.signing`)
+  for this run's nonce and for the tick now open, over the payload it carries. This is what
+  keeps a participant that copies a host's name from taking its place.
+
+Everything else is rejected, counted per (host, cause) and never settled.
 """
 
 from __future__ import annotations
@@ -15,12 +22,21 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
+
+from tsodso_core.signed import DISPATCH, dispatch_digest, envelope_of
+from tsodso_core.signing import NOT_OPEN, Verifier
+
 UNEXPECTED_HOST = "host not expected"
 FOREIGN_EVS = "EV ids outside the host's group"
 WRONG_BUS = "EV at another bus than its station's"
 UNKNOWN_BUS = "bus not on the feeder"
 MALFORMED = "malformed (array lengths differ, duplicate EV ids or non-finite values)"
 SECOND_DISPATCH = "second dispatch for a tick (the first one stands)"
+POWER_UNPLUGGED = "power for an EV its host reports unplugged"
+OVER_LIMIT = "power beyond the EV's charger limit"
+# Tolerances of the plausibility check: rounding in the host's action mapping, never a real kW.
+LIMIT_RTOL, LIMIT_ATOL_KW = 1e-9, 1e-9
 
 ARRAY_FIELDS = ("bus", "connected", "p_kw", "q_kvar", "fr_kw", "fr_scheduled_kw", "energy_kwh")
 
@@ -44,7 +60,9 @@ class DispatchGate:
 
     ``groups`` maps a host to its EVs and their buses. An expected host without an entry (a
     ``run.external_hosts`` name the scenario does not plan) has its EV ids unchecked, but its
-    buses must be on the feeder and its message well formed.
+    buses must be on the feeder and its message well formed. ``limits`` maps an EV id to its
+    (P̄ kW, S̄ kVA); an EV without an entry has only the unplugged rule checked. ``verifier``
+    (run.security: signed) holds the hosts' public keys; None checks no signature.
     """
 
     def __init__(
@@ -52,10 +70,14 @@ class DispatchGate:
         expected_hosts: Sequence[str],
         groups: Mapping[str, Mapping[str, int]],
         feeder_buses: Sequence[int],
+        limits: Mapping[str, tuple[float, float]] | None = None,
+        verifier: Verifier | None = None,
     ) -> None:
         self.expected = set(expected_hosts)
         self.groups = {h: dict(g) for h, g in groups.items()}
         self.feeder_buses = {int(b) for b in feeder_buses}
+        self.limits = dict(limits or {})
+        self.verifier = verifier
         self.rejected: Counter[tuple[str, str]] = Counter()
 
     def check(self, host: str, ev_ids: Sequence[str], fields: Mapping[str, Sequence[Any]]) -> str:
@@ -72,13 +94,51 @@ class DispatchGate:
         if any(b not in self.feeder_buses for b in buses):
             return UNKNOWN_BUS
         group = self.groups.get(host)
-        if group is None:
+        if group is not None:
+            if any(e not in group for e in ev_ids):
+                return FOREIGN_EVS
+            if any(group[e] != b for e, b in zip(ev_ids, buses, strict=True)):
+                return WRONG_BUS
+        return self.implausible(ev_ids, fields)
+
+    def implausible(self, ev_ids: Sequence[str], fields: Mapping[str, Sequence[Any]]) -> str:
+        """'' if every EV's P, Q and R are physically possible, else the cause."""
+        conn = np.asarray(fields["connected"], dtype=bool)
+        p, q, r = (np.asarray(fields[f], dtype=float) for f in ("p_kw", "q_kvar", "fr_kw"))
+        if (~conn & ((p != 0.0) | (q != 0.0) | (r != 0.0))).any():
+            return POWER_UNPLUGGED
+        known = [i for i, e in enumerate(ev_ids) if e in self.limits]
+        if not known:
             return ""
-        if any(e not in group for e in ev_ids):
-            return FOREIGN_EVS
-        if any(group[e] != b for e, b in zip(ev_ids, buses, strict=True)):
-            return WRONG_BUS
+        lim = np.array([self.limits[ev_ids[i]] for i in known], dtype=float)
+        p_max, s_max = lim[:, 0] * (1 + LIMIT_RTOL) + LIMIT_ATOL_KW, lim[:, 1]
+        pk, qk, rk = p[known], q[known], r[known]
+        s_bound = (s_max * (1 + LIMIT_RTOL) + LIMIT_ATOL_KW) ** 2
+        if (
+            (np.abs(pk) > p_max).any()
+            or (pk * pk + qk * qk > s_bound).any()
+            or (rk < -LIMIT_ATOL_KW).any()
+            or (rk > pk + p_max).any()  # upward reserve: P - R must stay >= -P̄
+        ):
+            return OVER_LIMIT
         return ""
+
+    def check_message(self, msg: Any, run_id: str, tick_open: int) -> str:
+        """'' if an EvDispatch may be settled for the tick now open, else the cause.
+
+        Without a verifier the tick is not checked here (the node ignores earlier ticks and
+        keeps later ones, as it always did); with one, a dispatch must be signed by its host
+        for ``run_id`` and for ``tick_open`` exactly.
+        """
+        fields = {f: getattr(msg, f) for f in ARRAY_FIELDS}
+        cause = self.check(msg.host, list(msg.ev_id), fields)
+        if cause or self.verifier is None:
+            return cause
+        env = envelope_of(msg, DISPATCH, int(msg.tick), msg.host)
+        cause = self.verifier.check(env, dispatch_digest(msg), run_id)
+        if cause:
+            return cause
+        return NOT_OPEN if int(msg.tick) != int(tick_open) else ""
 
     def reject(self, host: str, cause: str) -> int:
         """Count one rejection; returns how many of this (host, cause) there were so far."""

@@ -2,7 +2,9 @@
 
 Publishes ``/clock`` (simulated time) and ``/dso/grid_state``; subscribes ``/ev/dispatch`` (waits,
 up to a deadline, for every expected EV host's dispatch of the tick) and ``/tso/day_ahead``
-(latched; the substation price when the scenario's price source is ``tso``). In train mode it
+(latched; the substation price when the scenario's price source is ``tso``). With
+``run.security: signed`` it latches the run's nonce on ``/dso/run``, settles only dispatches its
+host signed for that nonce and the open tick, and signs each GridState. In train mode it
 serves ``/dso/run_day`` instead and runs only the days the trainer asks for, each with the
 schedule of ``/tso/solve_day_ahead``. All domain logic lives in :mod:`dso_node.day`,
 :mod:`dso_node.episodes` and :mod:`dso_node.distflow`; this file only moves data in and out of ROS.
@@ -42,6 +44,7 @@ from dso_node.dispatch_gate import (
 from dso_node.distflow import TickResult
 from dso_node.episodes import ACCEPTED, Episode, EpisodeOrder
 from tsodso_core.clock import TICK_S, tick_time
+from tsodso_core.fleet import fleet_from_scenario
 from tsodso_core.ros import (
     PROGRESS_LOGGER,
     QOS_LATCHED,
@@ -52,7 +55,19 @@ from tsodso_core.ros import (
 )
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
-from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState
+from tsodso_core.signed import (
+    DAY_AHEAD,
+    GRID_STATE,
+    RUN,
+    day_ahead_digest,
+    dispatch_digest,
+    envelope_of,
+    grid_state_digest,
+    run_digest,
+    seal,
+)
+from tsodso_core.signing import Signer, Verifier, load_party, new_run_id
+from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState, RunAnnouncement
 from tsodso_msgs.srv import RunDay, SolveDayAhead
 
 # name -> (type, default, description)
@@ -128,6 +143,12 @@ PARAMETERS = {
         "comma-separated nodes (e.g. the recorder) that must subscribe to both /clock and "
         "/dso/grid_state, matched by this node's publishers, before tick 0",
     ),
+    "keystore": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "run.security: signed: the keystore with this node's private key and every party's "
+        "public key (scripts/keys; scripts/launch.py provisions one for a local run)",
+    ),
     "train_mode": (
         ParameterType.PARAMETER_BOOL,
         False,
@@ -167,8 +188,18 @@ class DsoNode(Node):
         self.prices = substation_prices(self.scenario, self.model.n_ticks)
         self.hosts = [h.strip() for h in p["expected_hosts"].split(",") if h.strip()]
         self.dispatch: dict[int, dict[str, EvDispatch]] = {}
+        self.signer: Signer | None = None
+        verifier: Verifier | None = None
+        self.run_id = ""
+        if self.scenario["run"]["security"] == "signed":
+            self.signer, verifier = load_party(p["keystore"], self.get_name())
+            self.run_id = new_run_id()
         self.gate = DispatchGate(
-            self.hosts, parse_host_groups(p["host_groups"]), self.model.feeder.bus_numbers
+            self.hosts,
+            parse_host_groups(p["host_groups"]),
+            self.model.feeder.bus_numbers,
+            limits=_charger_limits(self.scenario),
+            verifier=verifier,
         )
         self.tick_now = 0  # the tick being collected; dispatches of earlier ticks are stale
         self.schedule: DayAheadSchedule | None = None
@@ -177,6 +208,8 @@ class DsoNode(Node):
         self.state_pub = self.create_publisher(GridState, "/dso/grid_state", QOS_SETTLED)
         self.create_subscription(EvDispatch, "/ev/dispatch", self._on_dispatch, QOS_STREAM)
         self.create_subscription(DayAheadSchedule, "/tso/day_ahead", self._on_schedule, QOS_LATCHED)
+        if self.signer is not None:
+            self._announce_run()
         self.episodes = EpisodeOrder()
         if p["train_mode"]:
             self.create_service(RunDay, "/dso/run_day", self._on_run_day)
@@ -191,14 +224,23 @@ class DsoNode(Node):
         # (tick, host) -> time.monotonic() when its dispatch reached this node's callback
         self.received_s: dict[tuple[int, str], float] = {}
 
+    def _announce_run(self) -> None:
+        """Latch this run's nonce on /dso/run, signed, for the hosts to sign their dispatches."""
+        msg = RunAnnouncement(sender=self.get_name(), run_id=self.run_id)
+        msg.day = "" if self.p["train_mode"] else self.model.day.isoformat()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.payload_sha256 = run_digest(msg)
+        msg.signature = self.signer.sign(RUN, self.run_id, 0, msg.payload_sha256)
+        self.run_pub = self.create_publisher(RunAnnouncement, "/dso/run", QOS_LATCHED)
+        self.run_pub.publish(msg)
+        self.get_logger().info(f"run.security signed: run {self.run_id[:12]} announced on /dso/run")
+
     # --- callbacks --------------------------------------------------------------------------
     def _on_dispatch(self, msg: EvDispatch) -> None:
         if self.p["train_mode"] and msg.header.stamp.sec != self._stamp(int(msg.tick)).sec:
             return  # a dispatch of an earlier training episode's day: never settled
         tick = int(msg.tick)
-        fields = {f: getattr(msg, f) for f in ("bus", "connected", "p_kw", "q_kvar", "fr_kw")}
-        fields |= {f: getattr(msg, f) for f in ("fr_scheduled_kw", "energy_kwh")}
-        cause = self.gate.check(msg.host, list(msg.ev_id), fields)
+        cause = self.gate.check_message(msg, self.run_id, self.tick_now)
         if not cause and tick < self.tick_now:
             return  # settled already (e.g. resent by DDS after a link came back): never twice
         if not cause and msg.host in self.dispatch.get(tick, {}):
@@ -240,8 +282,20 @@ class DsoNode(Node):
         if msg.first_round:  # firm FR: the re-plan with the EVs' offers follows
             self.get_logger().info(f"the TSO's first round for {msg.day}: waiting for the final")
             return
+        cause = self._unauthentic_schedule(msg)
+        if cause:
+            self.get_logger().error(f"ignored a /tso/day_ahead for {msg.day}: {cause}")
+            return
         self.schedule = msg
         self.get_logger().info(f"received the TSO day-ahead schedule for {msg.day}")
+
+    def _unauthentic_schedule(self, msg: DayAheadSchedule) -> str:
+        """'' if a final schedule is the TSO's (or run.security is off), else the cause."""
+        if self.gate.verifier is None:
+            return ""
+        env = envelope_of(msg, DAY_AHEAD, 1, "tso_node")
+        cause = self.gate.verifier.check(env, day_ahead_digest(msg), msg.run_id)
+        return f"not signed by tso_node ({cause})" if cause else ""
 
     # --- the day ----------------------------------------------------------------------------
     def run_day(self, executor: SingleThreadedExecutor) -> None:
@@ -306,7 +360,11 @@ class DsoNode(Node):
         if not future.done() or not future.result().success:
             why = future.result().message if future.done() else f"no answer in {timeout} s"
             raise PriceError(f"the TSO could not schedule {day}: {why}")
-        return future.result().schedule
+        schedule = future.result().schedule
+        cause = self._unauthentic_schedule(schedule)
+        if cause:
+            raise PriceError(f"the schedule /tso/solve_day_ahead answered for {day}: {cause}")
+        return schedule
 
     def _run_ticks(self, executor: SingleThreadedExecutor, prices: np.ndarray) -> None:
         """Every tick of ``self.model``'s day in lockstep: clock, dispatch, solve, publish."""
@@ -327,8 +385,11 @@ class DsoNode(Node):
             self.model.summary.add(tick, result, missing)
             solved_s = time.monotonic()
             msg = self._grid_state(tick, result, float(prices[tick]), missing)
-            msg.settled_hosts = settled
+            msg.settled_hosts = list(settled)
+            msg.settled_dispatch_sha256 = list(settled.values())
             msg.n_dispatch_rejected = self.gate.n_rejected
+            if self.signer is not None:
+                seal(msg, self.signer, GRID_STATE, self.run_id, tick, grid_state_digest)
             self.state_pub.publish(msg)
             published_s = time.monotonic()
             if self.ticks_csv is not None:
@@ -410,13 +471,13 @@ class DsoNode(Node):
 
     def _collect_dispatch(
         self, tick: int, executor: SingleThreadedExecutor, wait_s: float
-    ) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """Per-bus EV P and Q of this tick, and the hosts settled; hosts missing at the
-        deadline count as idle."""
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, str]]:
+        """Per-bus EV P and Q of this tick, and the hosts settled with the payload digest of the
+        dispatch settled for each; hosts missing at the deadline count as idle."""
         n_bus = self.model.feeder.n_bus
         ev_p, ev_q = np.zeros(n_bus), np.zeros(n_bus)
         if not self.hosts:
-            return ev_p, ev_q, []
+            return ev_p, ev_q, {}
         deadline = time.monotonic() + wait_s
         repeat_at = time.monotonic() + CLOCK_REPEAT_S
         while time.monotonic() < deadline and len(
@@ -429,7 +490,7 @@ class DsoNode(Node):
         got = self.dispatch.pop(tick, {})
         for stale in [t for t in self.dispatch if t < tick]:
             del self.dispatch[stale]
-        settled = []
+        settled: dict[str, str] = {}
         for host in self.hosts:
             msg = got.get(host)
             if msg is None:
@@ -441,7 +502,7 @@ class DsoNode(Node):
             idx = [self.model.feeder.bus_index(int(b)) for b in msg.bus]
             np.add.at(ev_p, idx, np.asarray(msg.p_kw))
             np.add.at(ev_q, idx, np.asarray(msg.q_kvar))
-            settled.append(host)
+            settled[host] = msg.payload_sha256 or dispatch_digest(msg)
         return ev_p, ev_q, settled
 
     def _write_timing(self, tick: int, stamps_s: tuple[float, ...], missing: int) -> None:
@@ -533,6 +594,17 @@ class DsoNode(Node):
         for appender in (self.ticks_csv, self.timing_csv, self.dispatch_timing_csv):
             if appender is not None:
                 appender.close()
+
+
+def _charger_limits(scenario: dict) -> dict[str, tuple[float, float]]:
+    """(P̄ kW, S̄ kVA) of every planned EV: what the gate holds each dispatch against."""
+    if scenario["ev"]["n_ev"] == 0:
+        return {}
+    fleet = fleet_from_scenario(scenario)
+    lim = fleet.limits
+    return {
+        e: (float(lim.p_max_kw[i]), float(lim.s_max_kva[i])) for i, e in enumerate(fleet.agent_ids)
+    }
 
 
 def main(args: list[str] | None = None) -> int:

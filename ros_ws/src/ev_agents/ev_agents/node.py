@@ -5,6 +5,12 @@ policy and publishes ``/ev/dispatch``; on ``/dso/grid_state`` of tick t it settl
 advances energies, appends ``ev.csv`` and saves its state (a restarted host resumes from it and
 rejoins at the current tick). ``~/load_policy`` and the ``policy_path`` parameter swap the policy
 between ticks; a refused file leaves the old one running. Domain logic: :mod:`ev_agents.host`.
+
+With ``run.security: signed`` the host waits for the DSO's signed nonce on ``/dso/run``, signs
+each dispatch with its own key, settles only GridStates the DSO signed, checks that the dispatch
+the DSO settled in its name is its own (``ev.csv``'s ``dispatch_settled`` is -1 where it is not),
+and swaps its policy only on a ``~/load_policy`` request the operator signed (the parameter is
+then refused: ``ros2 param set`` carries no signature).
 """
 
 from __future__ import annotations
@@ -46,7 +52,24 @@ from tsodso_core.ros import (
 )
 from tsodso_core.runfolder import CsvAppender, csv_cells, write_json
 from tsodso_core.scenario import ScenarioError, firm_fr, load_scenario
-from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState, ReserveOffer
+from tsodso_core.signed import (
+    DAY_AHEAD,
+    DISPATCH,
+    GRID_STATE,
+    LOAD_POLICY,
+    RESERVE_OFFER,
+    RUN,
+    day_ahead_digest,
+    dispatch_digest,
+    envelope_of,
+    grid_state_digest,
+    load_policy_digest,
+    reserve_offer_digest,
+    run_digest,
+    seal,
+)
+from tsodso_core.signing import OPERATOR, Envelope, Signer, Verifier, load_party
+from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState, ReserveOffer, RunAnnouncement
 from tsodso_msgs.srv import LoadPolicy
 
 PARAMETERS = {
@@ -73,6 +96,12 @@ PARAMETERS = {
         "policies",
         "the only folder policy checkpoints may be loaded from",
     ),
+    "keystore": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "run.security: signed: the keystore with this host's private key and every party's "
+        "public key (scripts/keys; scripts/launch.py provisions one for a local run)",
+    ),
     "torch_threads": (
         ParameterType.PARAMETER_INTEGER,
         0,
@@ -83,6 +112,9 @@ PARAMETERS = {
 }
 # The one parameter a host reacts to while running (a policy swap); the others are read-only.
 LIVE_PARAMETERS = ("policy_path",)
+DSO = "dso_node"  # the party whose nonce and settlements a host trusts
+TSO = "tso_node"  # the party whose day-ahead schedule a host trusts
+LOAD_POLICY_MAX_AGE_S = 120.0  # a signed ~/load_policy request older than this is refused
 
 
 class EvHostNode(Node):
@@ -126,6 +158,14 @@ class EvHostNode(Node):
                 self._resume(json.loads(self.state_path.read_text()))
         self.generator = torch.Generator().manual_seed(int(self.scenario["seed"]))
         self.need_tso = bool(self.scenario["tso"]["enabled"])
+        self.signer: Signer | None = None
+        self.verifier: Verifier | None = None
+        self.run_id: str | None = None  # the DSO's nonce (run.security: signed)
+        self.waiting_prices: tuple[np.ndarray | None] | None = None  # ready once run_id is in
+        self.sent_sha256 = ""  # payload digest of the dispatch awaiting settlement
+        self.load_policy_ns = 0  # issued_at_ns of the last signed swap obeyed
+        if self.scenario["run"]["security"] == "signed":
+            self.signer, self.verifier = load_party(p["keystore"], self.get_name())
         self.ready = False
         self.pub = None
         self.offer_pub = None  # /ev/reserve_offer, created on the first first-round schedule
@@ -140,6 +180,8 @@ class EvHostNode(Node):
         )
         self.create_service(LoadPolicy, "~/load_policy", self._on_load_policy)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        if self.signer is not None:
+            self.create_subscription(RunAnnouncement, "/dso/run", self._on_run, QOS_LATCHED)
         if not self.need_tso:
             self._become_ready(None)
 
@@ -155,7 +197,11 @@ class EvHostNode(Node):
                     spec, self.policy_dir, self.host.ev_ids
                 )
                 self.policy_spec = spec
-                self.set_parameters([Parameter("policy_path", value=spec)])
+                self._syncing_parameter = True  # the parameter follows, as after a swap
+                try:
+                    self.set_parameters([Parameter("policy_path", value=spec)])
+                finally:
+                    self._syncing_parameter = False
             except PolicyRefusedError as exc:
                 self.get_logger().warning(
                     f"the policy live before the restart is refused ({exc}); "
@@ -189,6 +235,14 @@ class EvHostNode(Node):
                 throttle_duration_sec=10.0,
             )
             return
+        if self.verifier is not None:
+            env = envelope_of(msg, DAY_AHEAD, int(not msg.first_round), TSO)
+            cause = self.verifier.check(env, day_ahead_digest(msg), msg.run_id)
+            if cause:
+                self.get_logger().error(
+                    f"ignored a /tso/day_ahead for {msg.day}: not signed by {TSO} ({cause})"
+                )
+                return
         schedule = HostSchedule.from_message(
             list(msg.ev_agent_ids),
             int(msg.n_periods),
@@ -222,6 +276,8 @@ class EvHostNode(Node):
         out.header.stamp = self.get_clock().now().to_msg()
         out.n_periods = int(offer_kw.shape[0])
         out.reserve_kw = np.ascontiguousarray(offer_kw, dtype=float).ravel()
+        if self.signer is not None:  # for the first round it answers (its run id)
+            seal(out, self.signer, RESERVE_OFFER, msg.run_id, 0, reserve_offer_digest)
         if self.offer_pub is None:
             self.offer_pub = self.create_publisher(ReserveOffer, "/ev/reserve_offer", QOS_LATCHED)
         self.offer_pub.publish(out)
@@ -231,8 +287,28 @@ class EvHostNode(Node):
             f"{asked:.1f} kW·ticks scheduled in its first round"
         )
 
+    def _on_run(self, msg: RunAnnouncement) -> None:
+        """The DSO's nonce of the run: every dispatch is signed for it (run.security: signed)."""
+        env = envelope_of(msg, RUN, 0, msg.sender)
+        cause = self.verifier.check(env, run_digest(msg), msg.run_id)
+        if msg.sender != DSO or cause or msg.day not in ("", self.host.day.isoformat()):
+            why = cause or (f"sender {msg.sender!r}" if msg.sender != DSO else f"day {msg.day}")
+            self.get_logger().warning(f"ignored a /dso/run announcement: {why}")
+            return
+        if msg.run_id != self.run_id:
+            self.run_id = msg.run_id
+            self.get_logger().info(f"signing for run {msg.run_id[:12]} of {DSO}")
+        if self.waiting_prices is not None:
+            (prices,) = self.waiting_prices
+            self.waiting_prices = None
+            self._become_ready(prices)
+
     def _become_ready(self, prices: np.ndarray | None) -> None:
-        """Observe tick 0 and only then announce /ev/dispatch (the DSO waits for it)."""
+        """Observe tick 0 and only then announce /ev/dispatch (the DSO waits for it); a signing
+        host also waits for the DSO's nonce."""
+        if self.signer is not None and self.run_id is None:
+            self.waiting_prices = (prices,)
+            return
         self.host.start(None if prices is None else float(prices[0]))
         self._day_prices = prices
         self._prime(self.policy)
@@ -330,6 +406,10 @@ class EvHostNode(Node):
         out.p_kw, out.q_kvar, out.fr_kw = d.p_kw, d.q_kvar, d.fr_kw
         out.fr_scheduled_kw = d.fr_scheduled_kw
         out.energy_kwh = h.fleet_day.energy_kwh.copy()
+        if self.signer is not None:
+            self.sent_sha256 = seal(out, self.signer, DISPATCH, self.run_id, tick, dispatch_digest)
+        else:
+            self.sent_sha256 = dispatch_digest(out)
         self.pub.publish(out)
         self.act_stamps_s = (started_s, decided_s, time.monotonic())
 
@@ -350,12 +430,24 @@ class EvHostNode(Node):
             return
         if self._tick_of(msg.header.stamp.sec) != tick:
             return  # a settlement of another day (an earlier training episode)
+        if self.verifier is not None:
+            cause = self.verifier.check(
+                envelope_of(msg, GRID_STATE, tick, DSO), grid_state_digest(msg), self.run_id or ""
+            )
+            if cause:
+                self.get_logger().error(
+                    f"tick {tick}: ignored a /dso/grid_state not signed by {DSO} for this run "
+                    f"({cause}); waiting for the DSO's",
+                    throttle_duration_sec=2.0,
+                )
+                return
         settle_s = time.monotonic()
         mine = self.get_name() in msg.settled_hosts
         settled = self.host.pending is not None and mine
         if settled:
             d, rw, energy = self.host.settle(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
             self._on_settled(tick, d, rw)
+            settled = self._settled_mark(tick, msg)
         else:
             if mine:  # settled a dispatch this host no longer holds (it died before settling)
                 self.get_logger().warning(
@@ -367,7 +459,7 @@ class EvHostNode(Node):
                 f"tick {tick}: the DSO settled this host's EVs idle (no dispatch by its deadline)",
                 throttle_duration_sec=2.0,
             )
-        self.idle_run += not settled
+        self.idle_run += settled == 0
         self._write(tick, d, rw, energy, settled)
         if self.run_dir is not None:  # an idle tick has no stamps of acting
             acted = self.act_stamps_s if settled else (np.nan, np.nan, np.nan)
@@ -382,6 +474,23 @@ class EvHostNode(Node):
             self.get_logger().info(f"day settled ({self.host.n_ticks} ticks): exiting")
             raise NodeFinished
 
+    def _settled_mark(self, tick: int, msg: GridState) -> int:
+        """ev.csv's dispatch_settled of a tick the DSO settled in this host's name: 1 if the
+        dispatch it settled is this host's own (by payload digest), else -1, said loudly:
+        the EVs did what this host told them, the DSO's books hold another's dispatch."""
+        digests = list(msg.settled_dispatch_sha256)
+        if not digests:
+            return 1  # a DSO that reports no digests (nothing to compare)
+        theirs = digests[list(msg.settled_hosts).index(self.get_name())]
+        if theirs == self.sent_sha256:
+            return 1
+        self.get_logger().error(
+            f"tick {tick}: the DSO settled a dispatch in this host's name that is not its own "
+            f"(settled {theirs[:12]}, sent {self.sent_sha256[:12]}): another participant speaks "
+            "for this host (set run.security: signed); ev.csv marks the tick dispatch_settled -1"
+        )
+        return -1
+
     # --- policy swap ------------------------------------------------------------------------
     def _swap(self, spec: str) -> tuple[bool, str, str]:
         try:
@@ -393,10 +502,52 @@ class EvHostNode(Node):
         live_at = self.host.tick + (self.host.pending is not None)
         return True, f"policy {sha[:12]} goes live at tick {live_at}", sha
 
+    def _operator_refusal(self, request: LoadPolicy.Request) -> str:
+        """'' if a ~/load_policy request may be obeyed, else why not (run.security: signed:
+        the operator's signature over this host and path, issued within the last
+        LOAD_POLICY_MAX_AGE_S and after the last request obeyed)."""
+        if self.verifier is None:
+            return ""
+        if request.signer != OPERATOR:
+            return (
+                f"run.security is signed: only '{OPERATOR}' may swap the policy "
+                "(scripts/load-policy)"
+            )
+        env = Envelope(
+            LOAD_POLICY,
+            self.get_name(),
+            int(request.issued_at_ns),
+            request.signer,
+            request.payload_sha256,
+            request.signature,
+        )
+        cause = self.verifier.check(
+            env, load_policy_digest(self.get_name(), request.path), self.get_name()
+        )
+        if cause:
+            return (
+                f"run.security is signed: the request is {cause} (make it with scripts/load-policy)"
+            )
+        age_s = (time.time_ns() - int(request.issued_at_ns)) / 1e9
+        if (
+            int(request.issued_at_ns) <= self.load_policy_ns
+            or not -5.0 <= age_s <= LOAD_POLICY_MAX_AGE_S
+        ):
+            return f"run.security is signed: the request was issued {age_s:.0f} s ago or replayed"
+        return ""
+
     def _on_load_policy(
         self, request: LoadPolicy.Request, response: LoadPolicy.Response
     ) -> LoadPolicy.Response:
+        refusal = self._operator_refusal(request)
+        if refusal:
+            response.success, response.policy_sha256 = False, self.policy_sha
+            response.message = f"refused, the old policy keeps running: {refusal}"
+            self.get_logger().warning(response.message)
+            return response
         response.success, response.message, response.policy_sha256 = self._swap(request.path)
+        if response.success and self.verifier is not None:
+            self.load_policy_ns = int(request.issued_at_ns)
         self.get_logger().info(response.message)
         if response.success:  # keep the parameter telling the truth (without a second load)
             self._syncing_parameter = True
@@ -411,6 +562,12 @@ class EvHostNode(Node):
         if self._syncing_parameter:
             return SetParametersResult(successful=True)
         for param in params:
+            if param.name == "policy_path" and self.verifier is not None:
+                reason = (
+                    "run.security is signed: a parameter carries no signature; swap the policy "
+                    "with a signed ~/load_policy request (scripts/load-policy)"
+                )
+                return SetParametersResult(successful=False, reason=reason)
             if param.name == "policy_path":
                 ok, message, _ = self._swap(str(param.value))
                 self.get_logger().info(message)

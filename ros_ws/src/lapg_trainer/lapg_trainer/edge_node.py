@@ -27,11 +27,23 @@ from ev_agents.observation import OBS_LAYOUT
 from tsodso_core.fleet import fleet_from_scenario
 from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, spin_node
 from tsodso_core.scenario import ScenarioError
+from tsodso_core.signed import (
+    LAPG_REPORT,
+    POLICY,
+    UPLOAD,
+    envelope_of,
+    lapg_report_digest,
+    policy_digest,
+    seal,
+    upload_digest,
+)
 from tsodso_msgs.msg import DayAheadSchedule, LapgReport, PolicyParameters
 from tsodso_msgs.srv import UploadInnovation
 
 from .config import TrainConfig
 from .edge import EdgeError, EdgeLearner, EdgeResult
+
+TRAINER = "lapg_trainer"  # the party whose /lapg/policy a learning host trusts
 
 
 class EdgeHostNode(EvHostNode):
@@ -53,6 +65,7 @@ class EdgeHostNode(EvHostNode):
         self.key: tuple[int, str] | None = None
         self.uploads: _Uploads | None = None
         self.schedules: dict[str, DayAheadSchedule] = {}
+        self.trainer_run_id = ""  # the run_id of the trainer's latest /lapg/policy
         self.upload_client = self.create_client(UploadInnovation, "/lapg/upload_innovation")
         self.report_pub = self.create_publisher(LapgReport, "/lapg/report", QOS_STREAM)
         self.create_subscription(PolicyParameters, "/lapg/policy", self._on_policy, QOS_LATCHED)
@@ -67,6 +80,16 @@ class EdgeHostNode(EvHostNode):
         key = (int(msg.iteration), str(msg.policy_sha256))
         if key == self.key:
             return
+        if self.verifier is not None:
+            env = envelope_of(msg, POLICY, msg.iteration, TRAINER)
+            cause = self.verifier.check(env, policy_digest(msg), msg.run_id)
+            if cause:
+                self.get_logger().error(
+                    f"ignored a /lapg/policy of iteration {msg.iteration}: not the trainer's "
+                    f"({cause})"
+                )
+                return
+            self.trainer_run_id = msg.run_id
         self.key = key
         if msg.iteration >= msg.n_iterations:
             self.get_logger().info(f"training over after {msg.n_iterations} iterations")
@@ -138,6 +161,9 @@ class EdgeHostNode(EvHostNode):
                     forced=bool(sel.forced[i]),
                 )
             )
+        if self.signer is not None:
+            for r in requests:
+                seal(r, self.signer, UPLOAD, self.trainer_run_id, r.iteration, upload_digest)
         sent_bytes = sum(len(serialize_message(r)) for r in requests)
         self.uploads = _Uploads(self, [int(i) for i in up], requests, res)
         self.uploads.send_next()
@@ -165,6 +191,15 @@ class EdgeHostNode(EvHostNode):
             msg.obs_count = res.obs_count
             msg.obs_mean, msg.obs_var = res.obs_mean, res.obs_var
             msg.episode_reward_gbp = res.reward_gbp
+        if self.signer is not None:
+            seal(
+                msg,
+                self.signer,
+                LAPG_REPORT,
+                self.trainer_run_id,
+                msg.iteration,
+                lapg_report_digest,
+            )
         self.report_pub.publish(msg)
 
 

@@ -64,17 +64,24 @@ import torch
 from .grads import FlatLayout, is_actor
 
 ThresholdBasis = Literal["gradient", "step"]
-UPLOAD_FIXED_BYTES = 2 * (4 + 1) + 4 + 4 + 8 + 4 + 1  # 2 strings, k, array length, norm, n, bool
+# 5 strings (host, agent_id and the signature's run_id, payload_sha256, signature), k, array
+# length, norm, n, bool
+UPLOAD_FIXED_BYTES = 5 * (4 + 1) + 4 + 4 + 8 + 4 + 1
+SIGNATURE_BYTES = 32 + 64 + 128  # run.security signed: run id, digest, signature (hex)
 
 
-def upload_request_bytes(agent_id: str, n_values: int, host: str = "") -> int:
+def upload_request_bytes(agent_id: str, n_values: int, host: str = "", signed: bool = True) -> int:
     """Bytes of one serialised UploadInnovation request (CDR, without alignment padding).
 
     string host and string agent_id (4-byte length + bytes + NUL each), uint32 iteration,
     float32[] innovation (4-byte length + 4 per value), float64 innovation_sq_norm, uint32
-    n_samples, bool forced.
+    n_samples, bool forced, and the signature's three strings: hex text when ``signed`` (the
+    graph's default, run.security: signed), else empty.
     """
-    return UPLOAD_FIXED_BYTES + len(host.encode()) + len(agent_id.encode()) + 4 * int(n_values)
+    sig = SIGNATURE_BYTES if signed else 0
+    return (
+        UPLOAD_FIXED_BYTES + sig + len(host.encode()) + len(agent_id.encode()) + 4 * int(n_values)
+    )
 
 
 @dataclass(frozen=True)

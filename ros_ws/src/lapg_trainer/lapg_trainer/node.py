@@ -17,8 +17,10 @@ Domain logic: :mod:`lapg_trainer.coordinator`.
 from __future__ import annotations
 
 import datetime as dt
+import json
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +44,17 @@ from tsodso_core.ros import (
 )
 from tsodso_core.runfolder import CsvAppender, atomic_write_bytes, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
+from tsodso_core.signed import (
+    LAPG_REPORT,
+    POLICY,
+    UPLOAD,
+    envelope_of,
+    lapg_report_digest,
+    policy_digest,
+    seal,
+    upload_digest,
+)
+from tsodso_core.signing import NOT_OPEN, Signer, Verifier, load_party, new_run_id
 from tsodso_msgs.msg import GridState, LapgReport, PolicyParameters
 from tsodso_msgs.srv import RunDay, UploadInnovation
 
@@ -86,7 +99,20 @@ PARAMETERS = {
         "torch intra-op threads (0 = $TSODSO_TORCH_THREADS or 1)",
         Bounds(0),
     ),
+    "keystore": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "run.security: signed: the keystore with this node's private key and every party's "
+        "public key (scripts/keys; scripts/launch.py provisions one for a local run)",
+    ),
+    "host_groups": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "JSON {host: {ev_id: IEEE bus}}: the agents each host may upload for (run.security: "
+        "signed; '' = any); written by scripts/launch.py",
+    ),
 }
+FOREIGN_AGENT = "agent outside the host's group"
 FINAL_ANSWER_S = 30.0  # after the last iteration, longest wait for the DSO's final answer
 METRICS = (
     "iteration",
@@ -137,6 +163,15 @@ class LapgTrainerNode(Node):
         self.core = Coordinator(OBS_LAYOUT, fleet.agent_ids, cfg, training_days(p["days"], cfg))
         self.cfg = cfg
         self.hosts = [h.strip() for h in p["expected_hosts"].split(",") if h.strip()]
+        self.signer: Signer | None = None
+        self.verifier: Verifier | None = None
+        self.run_id = ""
+        if self.scenario["run"]["security"] == "signed":
+            self.signer, self.verifier = load_party(p["keystore"], self.get_name())
+            self.run_id = new_run_id()
+        groups = json.loads(p["host_groups"]) if p["host_groups"].strip() else {}
+        self.groups = {str(h): set(evs) for h, evs in groups.items()}
+        self.rejected: Counter[tuple[str, str]] = Counter()
         self.deadline_s = float(p["upload_deadline_s"])
         self.n_ticks = int(self.scenario["n_ticks"])
         self.run_dir = Path(p["run_dir"]) if p["run_dir"] else None
@@ -171,6 +206,15 @@ class LapgTrainerNode(Node):
     ) -> UploadInnovation.Response:
         res.iteration = self.core.iteration
         log = self.log
+        cause = self._unauthentic(
+            envelope_of(req, UPLOAD, req.iteration, req.host), upload_digest(req), req.iteration
+        )
+        if not cause and req.host in self.groups and req.agent_id not in self.groups[req.host]:
+            cause = FOREIGN_AGENT
+        if cause:
+            self._reject("upload", req.host, cause)
+            res.accepted, res.message = False, f"rejected: {cause}"
+            return res
         if log is None or req.iteration != log.iteration:
             res.accepted, res.message = False, f"iteration {req.iteration} is not the current"
             return res
@@ -183,8 +227,32 @@ class LapgTrainerNode(Node):
         res.accepted, res.message = True, "accepted"
         return res
 
+    def _unauthentic(self, env, digest: str, iteration: int) -> str:
+        """'' if a host's upload or report is signed by it for this run and the open iteration
+        (or run.security is off), else the cause."""
+        if self.verifier is None:
+            return ""
+        cause = self.verifier.check(env, digest, self.run_id)
+        if not cause and (self.log is None or int(iteration) != self.log.iteration):
+            cause = NOT_OPEN
+        return cause
+
+    def _reject(self, what: str, host: str, cause: str) -> None:
+        """Count a rejected upload or report by (host, cause); log the 1st, 2nd, 4th, ..."""
+        self.rejected[(host, cause)] += 1
+        n = self.rejected[(host, cause)]
+        if n & (n - 1) == 0:
+            self.get_logger().warning(
+                f"rejected a {what} from host '{host}': {cause} [{n} so far]; not used"
+            )
+
     def _on_report(self, msg: LapgReport) -> None:
         if self.log is None or msg.iteration != self.log.iteration or msg.host not in self.hosts:
+            return
+        env = envelope_of(msg, LAPG_REPORT, msg.iteration, msg.host)
+        cause = self._unauthentic(env, lapg_report_digest(msg), msg.iteration)
+        if cause:
+            self._reject("report", msg.host, cause)
             return
         self.log.reports[msg.host] = {
             "obs_count": msg.obs_count,
@@ -272,6 +340,8 @@ class LapgTrainerNode(Node):
         for name, value in fields.items():
             setattr(msg, name, value)
         msg.header.stamp = self.get_clock().now().to_msg()
+        if self.signer is not None:
+            seal(msg, self.signer, POLICY, self.run_id, msg.iteration, policy_digest)
         self.pub.publish(msg)
         self.run_day_req = RunDay.Request(**run_day_fields(fields))
         self._send_run_day()
@@ -333,7 +403,13 @@ class LapgTrainerNode(Node):
                 "trained_through": "the live ROS graph (lapg_trainer node)",
             }
             save_policy(self.run_dir / "policy.pt", self.core.policy, meta)
-            write_json(self.run_dir / "train_summary.json", {**meta, "complete": True})
+            rejected = [
+                {"host": h, "cause": c, "count": n} for (h, c), n in sorted(self.rejected.items())
+            ]
+            write_json(
+                self.run_dir / "train_summary.json",
+                {**meta, "complete": True, "rejected": rejected},
+            )
         self._publish()  # iteration == n_iterations: the DSO and the hosts stop
         self.get_logger().info(f"training done after {self.core.iteration} iterations")
 

@@ -14,6 +14,7 @@ frequency of one period). Domain logic lives in the pure modules; this file only
 from __future__ import annotations
 
 import datetime as dt
+import json
 import sys
 import time
 from pathlib import Path
@@ -39,6 +40,15 @@ from tsodso_core.ros import (
 )
 from tsodso_core.runfolder import write_json
 from tsodso_core.scenario import ScenarioError, firm_fr, load_scenario
+from tsodso_core.signed import (
+    DAY_AHEAD,
+    RESERVE_OFFER,
+    day_ahead_digest,
+    envelope_of,
+    reserve_offer_digest,
+    seal,
+)
+from tsodso_core.signing import Signer, Verifier, load_party, new_run_id
 from tsodso_msgs.msg import DayAheadSchedule, ReserveOffer
 from tsodso_msgs.srv import SimulateContingency, SolveDayAhead
 
@@ -74,7 +84,20 @@ PARAMETERS = {
         "firm FR: wall seconds to wait for every EV's offer before re-planning without them",
         Bounds(0.0),
     ),
+    "keystore": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "run.security: signed: the keystore with this node's private key and every party's "
+        "public key (scripts/keys; scripts/launch.py provisions one for a local run)",
+    ),
+    "host_groups": (
+        ParameterType.PARAMETER_STRING,
+        "",
+        "JSON {host: {ev_id: IEEE bus}}: the EV agents each host may offer for (run.security: "
+        "signed; '' = any); written by scripts/launch.py",
+    ),
 }
+FOREIGN_AGENTS = "EV agents outside the host's group"
 PUBLISHED = "published /tso/day_ahead"  # logged with the final schedule (for people to read)
 
 
@@ -98,6 +121,13 @@ class TsoNode(Node):
         self.offer_wait_s = float(p["firm_offer_wait_s"])
         self.offers: OfferBook | None = None  # firm FR: the offers for the first round out
         self.offers_since = 0.0
+        self.signer: Signer | None = None
+        self.verifier: Verifier | None = None
+        if self.scenario["run"]["security"] == "signed":
+            self.signer, self.verifier = load_party(p["keystore"], self.get_name())
+        self.round_id = ""  # run id of the schedule out (firm offers answer it)
+        groups = json.loads(p["host_groups"]) if p["host_groups"].strip() else {}
+        self.groups = {str(h): set(evs) for h, evs in groups.items()}
         self.pub = self.create_publisher(DayAheadSchedule, "/tso/day_ahead", QOS_LATCHED)
         if self.firm:
             self.create_subscription(
@@ -115,6 +145,7 @@ class TsoNode(Node):
         result = self.planner.solve(day)
         for line in summary_lines(result):
             self.get_logger().info(line)
+        self.round_id = new_run_id() if self.signer is not None else ""
         if self.firm:  # the first round: the re-plan follows the EVs' offers (_replan)
             self.result = result
             self.offers = OfferBook(result.day, result.ev_agent_ids, result.n_periods)
@@ -160,6 +191,8 @@ class TsoNode(Node):
         for name, value in message_fields(result, self.scenario["name"], final).items():
             setattr(msg, name, value)
         msg.header.stamp = self.get_clock().now().to_msg()
+        if self.signer is not None:  # sequence: 0 the first round, 1 the final schedule
+            seal(msg, self.signer, DAY_AHEAD, self.round_id, int(final), day_ahead_digest)
         return msg
 
     def _write(self, result: DayAheadResult, kind: str = "") -> None:
@@ -171,9 +204,24 @@ class TsoNode(Node):
         if not kind:
             plot_day_ahead(data, self.run_dir / "figures")
 
+    def _unauthentic_offer(self, msg: ReserveOffer) -> str:
+        """'' if a firm offer is its host's, signed for the first round out, for its own EVs
+        (or run.security is off); else the cause."""
+        if self.verifier is None:
+            return ""
+        env = envelope_of(msg, RESERVE_OFFER, 0, msg.host)
+        cause = self.verifier.check(env, reserve_offer_digest(msg), self.round_id)
+        if not cause and msg.host in self.groups and not set(msg.ev_id) <= self.groups[msg.host]:
+            cause = FOREIGN_AGENTS
+        return cause
+
     def _on_offer(self, msg: ReserveOffer) -> None:
         if self.offers is None:
             return  # no first round awaits offers (a latched offer of an earlier round)
+        cause = self._unauthentic_offer(msg)
+        if cause:
+            self.get_logger().warning(f"rejected the firm offer of host {msg.host!r}: {cause}")
+            return
         why = self.offers.add(
             msg.host, msg.day, int(msg.n_periods), list(msg.ev_id), msg.reserve_kw
         )

@@ -211,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
         params_dir = run_dir / "params"
     config_path = run_dir / "config.yaml"
     try:
+        keystore = keystore_of(scenario, run_dir, args.host)
         specs = plan_nodes(
             scenario,
             run_dir,
@@ -218,7 +219,10 @@ def main(argv: list[str] | None = None) -> int:
             args.mode,
             only_host=args.host,
             record=not args.no_record,
+            keystore=keystore,
         )
+        if keystore and not args.dry_run:
+            provision_keys(keystore, scenario, run_dir, specs)
     except PlanError as exc:
         print(f"launch.py: error: {exc}", file=sys.stderr)
         return 2
@@ -249,6 +253,45 @@ def main(argv: list[str] | None = None) -> int:
         print(f"launch.py: discovery: {note}", flush=True)
     os.environ.update(env)  # the launcher's monitor node discovers as its nodes do
     return supervise(supervisor, run_dir, scenario, args.verbose, args.mode, args.host)
+
+
+def keystore_of(scenario: dict, run_dir: Path, host: str | None) -> str:
+    """run.security signed: the keystore the nodes sign with ('' when off). A run on one
+    machine without run.keystore gets one in its run folder; a --host run must be given the
+    keystore holding that host's key."""
+    from tsodso_bringup.plan import PlanError
+
+    run = scenario["run"]
+    if run["security"] != "signed":
+        return ""
+    if run["keystore"]:
+        return str(run["keystore"])
+    if host:
+        raise PlanError(
+            f"key 'run.keystore': run.security is signed and --host {host} runs on its own "
+            "machine: give the keystore holding its private key (`scripts/keys init K` on one "
+            "machine, then copy K/public/ and K/private/<host>.pem here), or set "
+            "run.security=off"
+        )
+    return str(run_dir / "keys")
+
+
+def provision_keys(keystore: str, scenario: dict, run_dir: Path, specs: list) -> None:
+    """Make the keys of a run-folder keystore; check a given one holds this machine's keys."""
+    from tsodso_bringup.plan import PlanError, signing_parties
+    from tsodso_core.signing import KeyStoreError, Signer, init_keystore, public_keys
+
+    parties = [
+        p for p in signing_parties(specs) if p != "operator" or not scenario["run"]["keystore"]
+    ]
+    try:
+        if not scenario["run"]["keystore"]:
+            init_keystore(Path(keystore), parties)
+        public_keys(Path(keystore))
+        for party in parties:
+            Signer.from_keystore(Path(keystore), party)
+    except KeyStoreError as exc:
+        raise PlanError(f"key 'run.keystore': {exc}") from None
 
 
 def supervise(

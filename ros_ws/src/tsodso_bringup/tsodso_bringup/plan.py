@@ -72,6 +72,7 @@ def plan_nodes(
     mode: str = "run",
     only_host: str | None = None,
     record: bool = False,
+    keystore: str = "",
 ) -> list[NodeSpec]:
     """The scenario's nodes; every node reads the resolved ``config_path`` and ``run_dir``.
 
@@ -88,6 +89,8 @@ def plan_nodes(
     that starts first; every other node starts once it subscribes (see :func:`with_recorder`).
     Only run mode on the DSO's side records: a training run (many days, and θ on /lapg/policy
     each iteration) and a lone ``only_host`` do not.
+
+    ``keystore`` (run.security: signed) is the folder every signing node reads its key from.
     """
     train = mode == "train"
     common = {"use_sim_time": True, "scenario": str(config_path), "run_dir": str(run_dir)}
@@ -107,12 +110,14 @@ def plan_nodes(
             "wait_for_subscribers": run["wait_for_subscribers"],
             "wait_for_subscribers_s": run["wait_for_subscribers_s"],
             "wait_for_nodes": ",".join(run["wait_for_nodes"]),
+            "keystore": keystore,
         },
         required=True,
         ends_run=not train,
     )
     dso.parameters["train_mode"] = train
-    host_common = {**common, "run_dir": ""} if train else common
+    host_common = {**common, "run_dir": ""} if train else dict(common)
+    host_common["keystore"] = keystore
     module = "lapg_trainer.edge_node" if train else "ev_agents.node"
     planned = _ev_hosts(scenario, host_common, module)
     if only_host is not None:
@@ -142,6 +147,8 @@ def plan_nodes(
                     "use_sim_time": False,
                     "expected_hosts": ",".join(hosts),
                     "upload_deadline_s": float(scenario["train"]["upload_deadline_s"]),
+                    "host_groups": dso.parameters["host_groups"],
+                    "keystore": keystore,
                 },
                 required=True,
                 ends_run=True,
@@ -149,6 +156,7 @@ def plan_nodes(
         )
     if scenario["tso"]["enabled"]:
         tso_params = {**common, "run_dir": ""} if train else dict(common)
+        tso_params |= {"keystore": keystore, "host_groups": dso.parameters["host_groups"]}
         tso = NodeSpec(
             name="tso_node", module="tso_node.node", parameters=tso_params, required=True
         )
@@ -183,6 +191,14 @@ def with_recorder(nodes: list[NodeSpec], run_dir: Path) -> list[NodeSpec]:
         if spec.start_after is None:
             spec.start_after = RECORDER_SUBSCRIBED
     return [recorder, *nodes]
+
+
+def signing_parties(nodes: list[NodeSpec]) -> list[str]:
+    """The parties a local run's keystore needs: every node given a keystore, and the operator
+    (who may swap a host's live policy)."""
+    from tsodso_core.signing import OPERATOR
+
+    return [n.name for n in nodes if "keystore" in n.parameters] + [OPERATOR]
 
 
 def host_groups(scenario: dict[str, Any], hosts: list[NodeSpec]) -> dict[str, dict[str, int]]:

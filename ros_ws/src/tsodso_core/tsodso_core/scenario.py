@@ -200,6 +200,21 @@ SCHEMA: dict[str, Field] = {
         out_dir=Field(
             str, "folder that receives run folders (relative to the repo root)", default="runs"
         ),
+        security=Field(
+            str,
+            "signed: every dispatch, reserve offer, upload and settlement carries its sender's "
+            "Ed25519 signature for this run, and the receivers reject the rest "
+            "(docs/security.md); off: names only, as any participant can copy them",
+            default="signed",
+            choices=("signed", "off"),
+        ),
+        keystore=Field(
+            str,
+            "run.security signed: folder made by `scripts/keys init` (public/ of every party, "
+            "private/ of this machine's; relative to the scenario file); '' = the launcher makes "
+            "one in the run folder (a run on one machine only)",
+            default="",
+        ),
         discovery=section(
             "DDS discovery of the nodes the launcher starts (the environment's "
             "ROS_AUTOMATIC_DISCOVERY_RANGE / ROS_STATIC_PEERS win over these)",
@@ -365,6 +380,8 @@ def _coerce(value: Any, spec: Field, path: tuple[str, ...], ctx: _Ctx) -> Any:
             raise ctx.fail(path, f"'{value}' is not a date", "write it as YYYY-MM-DD") from None
     if float in allowed and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
+    if value is False and spec.type is str and "off" in (spec.choices or ()):
+        value = "off"  # YAML 1.1 reads a bare `off` as false: the option the user spelled
     if isinstance(value, bool) and spec.type is not bool:
         raise ctx.fail(path, f"{value!r} is a boolean", f"write {_type_name(spec.type)}")
     if isinstance(value, dt.datetime) or not isinstance(value, spec.type):
@@ -472,6 +489,9 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     model = ev["declarations"]["model"]
     if model and not Path(model).is_absolute():
         ev["declarations"]["model"] = str((path.parent / model).resolve())
+    keystore = resolved["run"]["keystore"]
+    if keystore and not Path(keystore).is_absolute():
+        resolved["run"]["keystore"] = str((path.parent / keystore).resolve())
     for name, (_, _, finalize) in _SECTIONS.items():
         if finalize is not None:
             try:

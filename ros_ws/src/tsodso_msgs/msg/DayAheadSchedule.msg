@@ -42,3 +42,10 @@ bool time_limit_reached                # true: incumbent returned at the time li
 string pricing_status                  # convex re-solve status
 float64 commitment_solve_s
 float64 pricing_solve_s
+
+# Signature (run.security: signed; all empty when off): tsodso_core.signing. payload_sha256 is
+# the SHA-256 of this message's payload (tsodso_core.signed); signature is the sender's Ed25519
+# signature (hex) over (kind, run_id, the tick or iteration, the sender, payload_sha256).
+string run_id                          # the run's nonce: see RunAnnouncement.msg
+string payload_sha256
+string signature

@@ -16,3 +16,10 @@ float64[] q_kvar
 float64[] fr_kw
 float64[] fr_scheduled_kw              # R~ from the day-ahead schedule
 float64[] energy_kwh                   # energy at the start of the tick
+
+# Signature (run.security: signed; all empty when off): tsodso_core.signing. payload_sha256 is
+# the SHA-256 of this message's payload (tsodso_core.signed); signature is the sender's Ed25519
+# signature (hex) over (kind, run_id, the tick or iteration, the sender, payload_sha256).
+string run_id                          # the run's nonce: see RunAnnouncement.msg
+string payload_sha256
+string signature

@@ -48,3 +48,12 @@ string[] settled_hosts                 # hosts whose dispatch this tick settled;
                                        # EVs were settled idle (P = Q = R = 0) this tick
 uint32 n_dispatch_rejected            # /ev/dispatch messages rejected so far this day (stray
                                        # host, EVs outside its group, ...; never settled)
+string[] settled_dispatch_sha256       # run.security: signed: per settled_hosts entry, the
+                                       # payload_sha256 of the dispatch settled for that host, so
+                                       # a host can tell its own dispatch from another's
+
+# Signature (run.security: signed; all empty when off): dso_node's, over (kind "grid_state",
+# run_id, tick, "dso_node", payload_sha256 of the fields a host settles on: tsodso_core.signed).
+string run_id                          # the run's nonce: see RunAnnouncement.msg
+string payload_sha256
+string signature

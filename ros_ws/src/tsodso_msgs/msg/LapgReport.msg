@@ -14,3 +14,10 @@ float64 obs_count                      # observations behind the moments below
 float64[] obs_mean
 float64[] obs_var
 float64 episode_reward_gbp             # sum over this host's agents and the day's ticks
+
+# Signature (run.security: signed; all empty when off): tsodso_core.signing. payload_sha256 is
+# the SHA-256 of this message's payload (tsodso_core.signed); signature is the sender's Ed25519
+# signature (hex) over (kind, run_id, the tick or iteration, the sender, payload_sha256).
+string run_id                          # the run's nonce: see RunAnnouncement.msg
+string payload_sha256
+string signature

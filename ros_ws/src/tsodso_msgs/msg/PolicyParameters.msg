@@ -21,3 +21,10 @@ float64[] obs_norm_var
 float64 obs_norm_count
 float64 selection_threshold            # right-hand side of the LAPG selection rule (eq. condition)
 uint32 max_staleness                   # iterations after which an agent uploads regardless
+
+# Signature (run.security: signed; all empty when off): tsodso_core.signing. payload_sha256 is
+# the SHA-256 of this message's payload (tsodso_core.signed); signature is the sender's Ed25519
+# signature (hex) over (kind, run_id, the tick or iteration, the sender, payload_sha256).
+string run_id                          # the run's nonce: see RunAnnouncement.msg
+string payload_sha256
+string signature

@@ -10,3 +10,10 @@ string day                             # the scheduled day it answers, ISO date
 uint32 n_periods                       # periods of that schedule
 string[] ev_id                         # the host's EV agents
 float64[] reserve_kw                   # [n_periods x n_ev] R̂, row-major
+
+# Signature (run.security: signed; all empty when off): tsodso_core.signing. payload_sha256 is
+# the SHA-256 of this message's payload (tsodso_core.signed); signature is the sender's Ed25519
+# signature (hex) over (kind, run_id, the tick or iteration, the sender, payload_sha256).
+string run_id                          # the run's nonce: see RunAnnouncement.msg
+string payload_sha256
+string signature
