@@ -29,6 +29,17 @@ default (the recorder writing every topic into ``graph.mcap``) and once with ``-
 ``median_ms`` and the breakdown are the recorded run's, ``median_no_record_ms`` the other's, and
 ``record_over_no_record_ratio`` = median with / median without (target ≤ 1.10).
 
+Signatures (issue 22): ``run.security: signed`` is the default, so every case above runs signed.
+``security_critical_path_ms`` is the signing work on one tick's critical path, timed in-process
+on messages of the case's size with the real keys and checks: a host's digest and Ed25519
+signature of its dispatch, the DSO's check of the last host's dispatch (plausibility, digest,
+signature: the DSO checks each dispatch as it arrives, so the earlier hosts' checks overlap its
+wait for the last one), the DSO's seal of the GridState and a host's check of it (target ≤ 1 ms
+at 700 EVs). ``dso_check_all_hosts_ms`` is the DSO's whole checking work per tick. Each case
+also runs a third time with ``run.security=off`` (recording on), side by side:
+``median_security_off_ms`` and ``signed_minus_off_ms`` (whole-day medians move by more than
+1 ms from run to run, so the in-process figure is the one that resolves the cost).
+
 Rerun (an idle machine; nothing else on the cores): ``.venv/bin/python benchmarks/graph_tick.py
 [--cases 120ev_2hosts,700ev_8hosts] [--day 2016-12-07]``. The TSO day-ahead of a new fleet size
 is solved once and cached. The last line printed is one JSON object.
@@ -54,6 +65,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "config" / "scenarios"
 POLICY = "la-dppo-ieee33-120ev-seed0.pt"
 RECORD_TARGET_RATIO = 1.10  # the recording may add at most 10 % to the median tick
+SECURITY_TARGET_MS = 1.0  # signing may add at most 1 ms to the median tick at 700 EVs
 
 
 @dataclass(frozen=True)
@@ -71,14 +83,18 @@ CASES = {
 }
 
 
-def launch(case: Case, day: str, out: Path, domain: int, n_ticks: int, record: bool) -> Path:
-    """Run the case's graph for the day (``record``: with graph.mcap); the run folder."""
+def launch(
+    case: Case, day: str, out: Path, domain: int, n_ticks: int, record: bool, signed: bool = True
+) -> Path:
+    """Run the case's graph for the day (``record``: with graph.mcap; ``signed``:
+    run.security signed, the default); the run folder."""
     env = {
         **os.environ,
         "ROS_DOMAIN_ID": str(domain),
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
     }
     base = (f"day={day}", f"n_ticks={n_ticks}", "run.pacing=fast")
+    base += () if signed else ("run.security=off",)
     sets = [a for s in (*base, *case.sets) for a in ("--set", s)]
     cmd = [str(ROOT / "scripts" / "run"), str(SCENARIOS / case.scenario), *sets]
     if not record:
@@ -167,6 +183,73 @@ def serialise_ms(n_ev: int, repeats: int = 200) -> float:
     return float(np.median(times) * 1000.0)
 
 
+def security_ms(n_ev: int, n_hosts: int, n_bus: int, repeats: int = 200) -> dict[str, float]:
+    """Median ms of the signing work on one tick's critical path (see the module docstring)."""
+
+    from dso_node.dispatch_gate import DispatchGate
+    from tsodso_core.signed import (
+        DISPATCH,
+        GRID_STATE,
+        dispatch_digest,
+        envelope_of,
+        grid_state_digest,
+        seal,
+    )
+    from tsodso_core.signing import Signer, Verifier, init_keystore, new_run_id
+    from tsodso_msgs.msg import EvDispatch, GridState
+
+    per = -(-n_ev // n_hosts)
+    hosts = [f"ev_host_cs{h}" for h in range(n_hosts)]
+    with tempfile.TemporaryDirectory() as tmp:
+        init_keystore(Path(tmp), [*hosts, "dso_node"])
+        keys = {h: Signer.from_keystore(Path(tmp), h) for h in [*hosts, "dso_node"]}
+        verifier = Verifier.from_keystore(Path(tmp))
+    run = new_run_id()
+    groups = {h: {f"{h}_ev{i}": 2 for i in range(per)} for h in hosts}
+    limits = {e: (11.0, 12.0) for g in groups.values() for e in g}
+    gate = DispatchGate(hosts, groups, range(1, n_bus + 1), limits, verifier=verifier)
+    msgs = []
+    for h in hosts:
+        m = EvDispatch(tick=5, host=h, policy_sha256="0" * 64, ev_id=list(groups[h]))
+        m.bus, m.connected = [2] * per, [True] * per
+        for field in ("p_kw", "q_kvar", "fr_kw", "fr_scheduled_kw", "energy_kwh"):
+            setattr(m, field, np.linspace(0.0, 1.0, per))
+        msgs.append(m)
+    state = GridState(tick=5, n_ticks=96, feeder="f", bus=list(range(1, n_bus + 1)))
+    for field in ("p_lmp_gbp_per_kwh", "q_lmp_gbp_per_kvarh", "voltage_pu"):
+        setattr(state, field, np.linspace(0.0, 1.0, n_bus))
+    state.settled_hosts, state.settled_dispatch_sha256 = hosts, ["ab" * 32] * n_hosts
+
+    def timed(fn) -> float:
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return float(np.median(times) * 1000.0)
+
+    sign = timed(lambda: seal(msgs[0], keys[hosts[0]], DISPATCH, run, 5, dispatch_digest))
+    for h, m in zip(hosts, msgs, strict=True):
+        seal(m, keys[h], DISPATCH, run, 5, dispatch_digest)
+    causes: list[str] = []
+    check_one = timed(lambda: causes.append(gate.check_message(msgs[-1], run, 5)))
+    check_all = timed(lambda: causes.extend(gate.check_message(m, run, 5) for m in msgs))
+    assert set(causes) == {""}, set(causes)
+    seal_state = timed(lambda: seal(state, keys["dso_node"], GRID_STATE, run, 5, grid_state_digest))
+    env = envelope_of(state, GRID_STATE, 5, "dso_node")
+    check_state = timed(lambda: verifier.check(env, grid_state_digest(state), run))
+    parts = {
+        "host_sign_ms": sign,
+        "dso_check_last_host_ms": check_one,
+        "dso_seal_state_ms": seal_state,
+        "host_check_state_ms": check_state,
+    }
+    return {k: round(v, 4) for k, v in parts.items()} | {
+        "security_critical_path_ms": round(sum(parts.values()), 4),
+        "dso_check_all_hosts_ms": round(check_all, 4),
+    }
+
+
 def summarise(
     name: str,
     case: Case,
@@ -175,10 +258,13 @@ def summarise(
     n_hosts: int,
     ticks_no_record: dict[int, dict[str, float]],
     mcap_bytes: int,
+    ticks_security_off: dict[int, dict[str, float]],
+    n_bus: int,
 ) -> dict:
     lat = np.array([t["latency"] for t in ticks.values()])
     plain = float(np.median([t["latency"] for t in ticks_no_record.values()]))
     ratio = float(np.median(lat)) / plain
+    off = float(np.median([t["latency"] for t in ticks_security_off.values()]))
     whole = [t for t in ticks.values() if "missing" not in t]
     parts = {k: round(float(np.median([t[k] for t in whole])), 3) for k in whole[0] if whole}
     return {
@@ -199,6 +285,10 @@ def summarise(
         "record_target_ratio": RECORD_TARGET_RATIO,
         "record_meets_target": bool(ratio <= RECORD_TARGET_RATIO),
         "graph_mcap_bytes": mcap_bytes,
+        "median_security_off_ms": round(off, 3),
+        "signed_minus_off_ms": round(float(np.median(lat)) - off, 3),
+        "security": security_ms(n_ev, n_hosts, n_bus),
+        "security_target_ms": SECURITY_TARGET_MS,
     }
 
 
@@ -235,10 +325,17 @@ def main() -> int:
             ticks_plain = tick_breakdown(plain_dir)
             run_dir = launch(CASES[name], args.day, Path(tmp) / "on", 94 + 2 * i, args.ticks, True)
             ticks = tick_breakdown(run_dir)
+            off_dir = launch(
+                CASES[name], args.day, Path(tmp) / "unsigned", 97 + i, args.ticks, True, False
+            )
+            ticks_off = tick_breakdown(off_dir)
+            n_bus = len({r["bus"] for r in _rows(run_dir / "ticks.csv")})
             n_hosts = len(list((run_dir / "hosts").glob("*.timing.csv")))
             n_ev = len({r["ev_id"] for r in _rows(run_dir / "ev.csv")})
             mcap_bytes = (run_dir / "graph.mcap").stat().st_size
-        res = summarise(name, CASES[name], ticks, n_ev, n_hosts, ticks_plain, mcap_bytes)
+        res = summarise(
+            name, CASES[name], ticks, n_ev, n_hosts, ticks_plain, mcap_bytes, ticks_off, n_bus
+        )
         results.append(res)
         print(
             f"{name}: median {res['median_ms']:.2f} ms, p99 {res['p99_ms']:.2f} ms "
@@ -251,6 +348,12 @@ def main() -> int:
             f"ratio {res['record_over_no_record_ratio']:.3f} (target <= "
             f"{RECORD_TARGET_RATIO:.2f}: "
             f"{'met' if res['record_meets_target'] else 'MISSED'})"
+        )
+        sec = res["security"]
+        print(
+            f"{name}: signing on the critical path {sec['security_critical_path_ms']:.3f} ms "
+            f"(target <= {SECURITY_TARGET_MS:.0f} ms at 700 EVs) {sec}; whole-day median "
+            f"{res['median_ms']:.2f} ms signed, {res['median_security_off_ms']:.2f} ms off"
         )
     print(
         json.dumps(

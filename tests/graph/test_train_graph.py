@@ -2,7 +2,9 @@
 
 ROS = offline: for a fixed seed, iterations through the graph take the same upload decisions
 and reach the same parameters (max abs difference ≤ 1e-6) as the offline trainer on the same
-days, with the day-ahead schedules the graph's TSO solved (one cache). A host killed mid-run
+days, with the day-ahead schedules the graph's TSO solved (one cache); also while a forger on
+the domain uploads poisoned innovations and reports in a host's name (run.security: signed
+rejects them all, counted by cause in train_summary.json). A host killed mid-run
 misses its reports: the trainer goes on at its deadline and counts that host's agents skipped.
 """
 
@@ -10,8 +12,10 @@ from __future__ import annotations
 
 import csv
 import datetime as dt
+import json
 import os
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -42,8 +46,18 @@ DECLARED = (
 )
 
 
+FORGER = Path(__file__).with_name("forger.py")
+
+
 @pytest.mark.fast  # the fast tier's training through the graph
-@pytest.mark.parametrize("forecast", ["perfect", pytest.param("declared", marks=pytest.mark.full)])
+@pytest.mark.parametrize(
+    "forecast",
+    [
+        "perfect",
+        pytest.param("declared", marks=pytest.mark.full),
+        pytest.param("forged", marks=pytest.mark.full),  # perfect, with a forger on the domain
+    ],
+)
 def test_graph_training_equals_offline(
     launch, ros_domain: int, tmp_path: Path, monkeypatch, forecast: str
 ) -> None:
@@ -57,8 +71,31 @@ def test_graph_training_equals_offline(
     torch.set_num_threads(1)  # as every node and the trainer CLI: float32 rounding depends on it
     n_iter = 4
     extra = DECLARED if forecast == "declared" else ()
+    forger = None
+    if forecast == "forged":
+        from edge_runs import Proc
+
+        from tsodso_core.signing import init_keystore
+
+        init_keystore(tmp_path / "forger_keys", ["forger"])
+        argv = [sys.executable, "-u", str(FORGER), "--impersonate", "ev_host_home"]
+        argv += ["--key", f"{tmp_path / 'forger_keys'},forger"]
+        forger = Proc(argv, dict(os.environ), tmp_path / "forger.log")
     run = launch(str(SCENARIO), "--mode", "train", "--iterations", str(n_iter), *SMALL, *extra)
-    assert run.wait(400) == 0, run.output
+    try:
+        assert run.wait(400) == 0, run.output
+    finally:
+        if forger is not None:
+            forger.stop()
+    if forger is not None:
+        from tsodso_core.signing import UNSIGNED, WRONG_KEY
+
+        sent = json.loads(forger.last_line())
+        assert sent["unsigned"] >= 1 and sent["wrong_key"] >= 1 and sent["reports"] >= 1, sent
+        assert sent["accepted"] == 0, sent
+        summary = json.loads((run.run_dir() / "train_summary.json").read_text())
+        causes = {(r["host"], r["cause"]) for r in summary["rejected"]}
+        assert {("ev_host_home", UNSIGNED), ("ev_host_home", WRONG_KEY)} <= causes, causes
     run_dir = run.run_dir()
     rows = _rows(run_dir / "metrics.csv")
     assert [int(r["iteration"]) for r in rows] == list(range(n_iter))

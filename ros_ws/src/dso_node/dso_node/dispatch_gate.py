@@ -17,7 +17,6 @@ Everything else is rejected, counted per (host, cause) and never settled.
 from __future__ import annotations
 
 import json
-import math
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -39,6 +38,7 @@ OVER_LIMIT = "power beyond the EV's charger limit"
 LIMIT_RTOL, LIMIT_ATOL_KW = 1e-9, 1e-9
 
 ARRAY_FIELDS = ("bus", "connected", "p_kw", "q_kvar", "fr_kw", "fr_scheduled_kw", "energy_kwh")
+FLOAT_FIELDS = ("p_kw", "q_kvar", "fr_kw", "fr_scheduled_kw", "energy_kwh")
 
 
 def parse_host_groups(text: str) -> dict[str, dict[str, int]]:
@@ -78,6 +78,7 @@ class DispatchGate:
         self.feeder_buses = {int(b) for b in feeder_buses}
         self.limits = dict(limits or {})
         self.verifier = verifier
+        self._bounds_cache: dict[tuple[str, ...], tuple] = {}
         self.rejected: Counter[tuple[str, str]] = Counter()
 
     def check(self, host: str, ev_ids: Sequence[str], fields: Mapping[str, Sequence[Any]]) -> str:
@@ -87,17 +88,17 @@ class DispatchGate:
         n = len(ev_ids)
         if len(set(ev_ids)) != n or any(len(fields[f]) != n for f in ARRAY_FIELDS):
             return MALFORMED
-        for f in ("p_kw", "q_kvar", "fr_kw", "fr_scheduled_kw", "energy_kwh"):
-            if not all(math.isfinite(float(x)) for x in fields[f]):
+        for f in FLOAT_FIELDS:
+            if not np.isfinite(np.asarray(fields[f], dtype=float)).all():
                 return MALFORMED
         buses = [int(b) for b in fields["bus"]]
-        if any(b not in self.feeder_buses for b in buses):
+        if not self.feeder_buses.issuperset(buses):
             return UNKNOWN_BUS
         group = self.groups.get(host)
         if group is not None:
-            if any(e not in group for e in ev_ids):
+            if not group.keys() >= set(ev_ids):
                 return FOREIGN_EVS
-            if any(group[e] != b for e, b in zip(ev_ids, buses, strict=True)):
+            if [group[e] for e in ev_ids] != buses:
                 return WRONG_BUS
         return self.implausible(ev_ids, fields)
 
@@ -107,13 +108,10 @@ class DispatchGate:
         p, q, r = (np.asarray(fields[f], dtype=float) for f in ("p_kw", "q_kvar", "fr_kw"))
         if (~conn & ((p != 0.0) | (q != 0.0) | (r != 0.0))).any():
             return POWER_UNPLUGGED
-        known = [i for i, e in enumerate(ev_ids) if e in self.limits]
-        if not known:
+        known, p_max, s_bound = self._bounds(tuple(ev_ids))
+        if not len(known):
             return ""
-        lim = np.array([self.limits[ev_ids[i]] for i in known], dtype=float)
-        p_max, s_max = lim[:, 0] * (1 + LIMIT_RTOL) + LIMIT_ATOL_KW, lim[:, 1]
         pk, qk, rk = p[known], q[known], r[known]
-        s_bound = (s_max * (1 + LIMIT_RTOL) + LIMIT_ATOL_KW) ** 2
         if (
             (np.abs(pk) > p_max).any()
             or (pk * pk + qk * qk > s_bound).any()
@@ -122,6 +120,20 @@ class DispatchGate:
         ):
             return OVER_LIMIT
         return ""
+
+    def _bounds(self, ev_ids: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Indices of the EVs with known limits, their P̄ and S̄² with the tolerances (cached:
+        a host sends the same EVs every tick)."""
+        hit = self._bounds_cache.get(ev_ids)
+        if hit is None:
+            known = np.array([i for i, e in enumerate(ev_ids) if e in self.limits], dtype=int)
+            lim = np.array([self.limits[ev_ids[i]] for i in known], dtype=float).reshape(-1, 2)
+            p_max = lim[:, 0] * (1 + LIMIT_RTOL) + LIMIT_ATOL_KW
+            s_bound = (lim[:, 1] * (1 + LIMIT_RTOL) + LIMIT_ATOL_KW) ** 2
+            hit = self._bounds_cache[ev_ids] = (known, p_max, s_bound)
+            if len(self._bounds_cache) > 4096:  # one entry per host and EV set: never many
+                self._bounds_cache.clear()
+        return hit
 
     def check_message(self, msg: Any, run_id: str, tick_open: int) -> str:
         """'' if an EvDispatch may be settled for the tick now open, else the cause.
