@@ -10,6 +10,8 @@ gave them (sign flipped: within each charger's limit, so only the signature can 
 * ``digest``: the host's own validly signed tick-t message relabelled tick t+1 (the signature
   and payload digest copied, the payload changed);
 * ``implausible``: signed like ``wrong_key``, with 500 kW for every EV, plugged in or not;
+* ``stale``: the host's own validly signed dispatch of tick t−1, sent again unchanged (a replay
+  of an earlier tick of this run);
 * ``replay``: with ``--replay BAG``, a dispatch of the host that was validly signed in an earlier
   run (read from that run's graph.mcap), sent unchanged for its tick.
 
@@ -87,7 +89,8 @@ def main() -> int:
         folder, party = args.key.split(",")
         key = Signer.from_keystore(Path(folder), party)
     recorded = recorded_dispatches(args.replay, args.impersonate) if args.replay else {}
-    sent = {"wrong_key": 0, "implausible": 0, "unsigned": 0, "digest": 0, "replay": 0}
+    sent = {"wrong_key": 0, "implausible": 0, "unsigned": 0, "digest": 0, "stale": 0, "replay": 0}
+    earlier: dict[int, EvDispatch] = {}  # the host's own dispatches of this run, by tick
     rclpy.init()
     node = rclpy.create_node("rogue_participant")
     pub = node.create_publisher(EvDispatch, "/ev/dispatch", RELIABLE)
@@ -103,6 +106,10 @@ def main() -> int:
         if msg.host != args.impersonate or t in seen or _fingerprint(msg) in mine:
             return
         seen.add(t)
+        earlier[t] = msg
+        if t - 1 in earlier:
+            publish(earlier[t - 1])
+            sent["stale"] += 1
         nxt = t + 1
         if key is not None:  # signed by the rogue, the sender field still the host's
             for kind, implausible in (("wrong_key", False), ("implausible", True)):

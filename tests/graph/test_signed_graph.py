@@ -4,12 +4,13 @@ Real nodes, real DDS. Across network namespaces as in the edge tests (the DSO si
 namespace, each EV host alone in its own with a keystore holding only its own private key, and a
 rogue on a third machine), the rogue copies ``ev_host_home``'s name, EV ids and buses from its
 dispatches and publishes first for the next tick: signed with its own key, implausible, unsigned,
-the host's signature on another payload, and dispatches the host validly signed in an earlier
-run. Every one is rejected and counted by cause, and the day's ``ticks.csv`` and ``ev.csv`` are
-bit-identical to the same day without the rogue. With ``run.security: off`` on localhost, the
-same rogue gets its forgery settled, and the host says so and marks those ticks in ``ev.csv``
-(``dispatch_settled`` -1): the host and the DSO never disagree silently. A host whose key is
-missing or not the pair of its public key fails at start with one clear error.
+the host's signature on another payload, and replays of dispatches the host validly signed, for
+an earlier tick of this run and in an earlier run. Every one is rejected and counted by cause,
+and the day's ``ticks.csv`` and ``ev.csv`` are bit-identical to the same day without the rogue.
+With ``run.security: off`` on localhost, the same rogue gets its forgery settled, and the host
+says so and marks those ticks in ``ev.csv`` (``dispatch_settled`` -1): the host and the DSO never
+disagree silently. A host whose key is missing or not the pair of its public key fails at start
+with one clear error.
 """
 
 from __future__ import annotations
@@ -63,7 +64,14 @@ def test_a_rogue_that_copies_a_host_is_rejected_and_the_day_is_unchanged(
     ros_domain: int, topology_of, tmp_path: Path
 ) -> None:
     from dso_node.dispatch_gate import OVER_LIMIT, POWER_UNPLUGGED
-    from tsodso_core.signing import DIGEST_MISMATCH, OTHER_RUN, UNSIGNED, WRONG_KEY, init_keystore
+    from tsodso_core.signing import (
+        DIGEST_MISMATCH,
+        NOT_OPEN,
+        OTHER_RUN,
+        UNSIGNED,
+        WRONG_KEY,
+        init_keystore,
+    )
 
     # An earlier run with the same keys (the edge run's keystores are split from this master):
     # its graph.mcap holds dispatches the host validly signed, for that run's nonce.
@@ -102,6 +110,7 @@ def test_a_rogue_that_copies_a_host_is_rejected_and_the_day_is_unchanged(
     assert counts.get((VICTIM, UNSIGNED), 0) >= 1, counts
     assert counts.get((VICTIM, DIGEST_MISMATCH), 0) >= 1, counts
     assert counts.get((VICTIM, OTHER_RUN), 0) >= 1, counts  # the earlier run's, replayed
+    assert counts.get((VICTIM, NOT_OPEN), 0) >= 1, counts  # this run's tick t-1, replayed
     assert counts.get((VICTIM, POWER_UNPLUGGED), 0) + counts.get((VICTIM, OVER_LIMIT), 0) >= 1
     assert sum(counts.values()) == rejected["n_rejected"]
     assert all(h == VICTIM for h, _ in counts), counts  # the real hosts: nothing rejected

@@ -42,6 +42,17 @@ def test_bundled_scenarios_resolve() -> None:
     assert again["day"] == sc["day"].isoformat() and again["dso"] == sc["dso"]
 
 
+def test_run_security_is_signed_by_default_and_reads_a_bare_off(tmp_path: Path) -> None:
+    assert load_scenario(DEFAULT)["run"]["security"] == "signed"
+    path = _write(tmp_path, "name: x\nday: 2016-12-07\nrun:\n  security: off\n")
+    assert load_scenario(path)["run"]["security"] == "off"  # YAML 1.1's false, as spelled
+    assert load_scenario(DEFAULT, {"run.security": "off"})["run"]["security"] == "off"
+    path = _write(tmp_path, "name: x\nday: 2016-12-07\nrun: {security: on}\n")
+    assert "'run.security'" in _error(path)  # on is not an option (true is a boolean)
+    keys = load_scenario(DEFAULT, {"run.keystore": "keys"})["run"]["keystore"]
+    assert keys == str((DEFAULT.parent / "keys").resolve())  # relative to the scenario file
+
+
 def test_unknown_key_names_line_and_allowed_keys(tmp_path: Path) -> None:
     path = _write(tmp_path, "name: x\nday: 2016-12-07\ndso:\n  feeder: ieee33\n  fedeer: 3\n")
     msg = _error(path)

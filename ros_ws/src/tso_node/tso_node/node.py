@@ -17,6 +17,7 @@ import datetime as dt
 import json
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -126,6 +127,7 @@ class TsoNode(Node):
         if self.scenario["run"]["security"] == "signed":
             self.signer, self.verifier = load_party(p["keystore"], self.get_name())
         self.round_id = ""  # run id of the schedule out (firm offers answer it)
+        self.offers_rejected: Counter[tuple[str, str]] = Counter()
         groups = json.loads(p["host_groups"]) if p["host_groups"].strip() else {}
         self.groups = {str(h): set(evs) for h, evs in groups.items()}
         self.pub = self.create_publisher(DayAheadSchedule, "/tso/day_ahead", QOS_LATCHED)
@@ -220,7 +222,11 @@ class TsoNode(Node):
             return  # no first round awaits offers (a latched offer of an earlier round)
         cause = self._unauthentic_offer(msg)
         if cause:
-            self.get_logger().warning(f"rejected the firm offer of host {msg.host!r}: {cause}")
+            self.offers_rejected[(msg.host, cause)] += 1
+            n = self.offers_rejected[(msg.host, cause)]
+            self.get_logger().warning(
+                f"rejected the firm offer of host {msg.host!r}: {cause} [{n} so far]; not used"
+            )
             return
         why = self.offers.add(
             msg.host, msg.day, int(msg.n_periods), list(msg.ev_id), msg.reserve_kw
