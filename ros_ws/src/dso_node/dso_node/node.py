@@ -46,6 +46,7 @@ from dso_node.episodes import ACCEPTED, Episode, EpisodeOrder
 from tsodso_core.clock import TICK_S, tick_time
 from tsodso_core.fleet import fleet_from_scenario
 from tsodso_core.ros import (
+    KEYSTORE_PARAMETER,
     PROGRESS_LOGGER,
     QOS_LATCHED,
     QOS_SETTLED,
@@ -143,12 +144,7 @@ PARAMETERS = {
         "comma-separated nodes (e.g. the recorder) that must subscribe to both /clock and "
         "/dso/grid_state, matched by this node's publishers, before tick 0",
     ),
-    "keystore": (
-        ParameterType.PARAMETER_STRING,
-        "",
-        "run.security: signed: the keystore with this node's private key and every party's "
-        "public key (scripts/keys; scripts/launch.py provisions one for a local run)",
-    ),
+    "keystore": KEYSTORE_PARAMETER,
     "train_mode": (
         ParameterType.PARAMETER_BOOL,
         False,

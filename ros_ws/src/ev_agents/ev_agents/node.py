@@ -42,6 +42,7 @@ from ev_agents.host import (
 from ev_agents.network import set_torch_threads
 from tsodso_core.clock import tick_of
 from tsodso_core.ros import (
+    KEYSTORE_PARAMETER,
     QOS_LATCHED,
     QOS_SETTLED,
     QOS_STREAM,
@@ -96,12 +97,7 @@ PARAMETERS = {
         "policies",
         "the only folder policy checkpoints may be loaded from",
     ),
-    "keystore": (
-        ParameterType.PARAMETER_STRING,
-        "",
-        "run.security: signed: the keystore with this host's private key and every party's "
-        "public key (scripts/keys; scripts/launch.py provisions one for a local run)",
-    ),
+    "keystore": KEYSTORE_PARAMETER,
     "torch_threads": (
         ParameterType.PARAMETER_INTEGER,
         0,

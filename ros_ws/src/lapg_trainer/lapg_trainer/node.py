@@ -17,7 +17,6 @@ Domain logic: :mod:`lapg_trainer.coordinator`.
 from __future__ import annotations
 
 import datetime as dt
-import json
 import sys
 import time
 from collections import Counter
@@ -35,11 +34,14 @@ from ev_agents.network import set_torch_threads
 from ev_agents.observation import OBS_LAYOUT
 from tsodso_core.fleet import fleet_from_scenario
 from tsodso_core.ros import (
+    HOST_GROUPS_PARAMETER,
+    KEYSTORE_PARAMETER,
     PROGRESS_LOGGER,
     QOS_LATCHED,
     QOS_STREAM,
     Bounds,
     declare_parameters,
+    host_agents,
     spin_node,
 )
 from tsodso_core.runfolder import CsvAppender, atomic_write_bytes, write_json
@@ -99,18 +101,8 @@ PARAMETERS = {
         "torch intra-op threads (0 = $TSODSO_TORCH_THREADS or 1)",
         Bounds(0),
     ),
-    "keystore": (
-        ParameterType.PARAMETER_STRING,
-        "",
-        "run.security: signed: the keystore with this node's private key and every party's "
-        "public key (scripts/keys; scripts/launch.py provisions one for a local run)",
-    ),
-    "host_groups": (
-        ParameterType.PARAMETER_STRING,
-        "",
-        "JSON {host: {ev_id: IEEE bus}}: the agents each host may upload for (run.security: "
-        "signed; '' = any); written by scripts/launch.py",
-    ),
+    "keystore": KEYSTORE_PARAMETER,
+    "host_groups": HOST_GROUPS_PARAMETER,
 }
 FOREIGN_AGENT = "agent outside the host's group"
 FINAL_ANSWER_S = 30.0  # after the last iteration, longest wait for the DSO's final answer
@@ -169,8 +161,7 @@ class LapgTrainerNode(Node):
         if self.scenario["run"]["security"] == "signed":
             self.signer, self.verifier = load_party(p["keystore"], self.get_name())
             self.run_id = new_run_id()
-        groups = json.loads(p["host_groups"]) if p["host_groups"].strip() else {}
-        self.groups = {str(h): set(evs) for h, evs in groups.items()}
+        self.groups = host_agents(p["host_groups"])
         self.rejected: Counter[tuple[str, str]] = Counter()
         self.deadline_s = float(p["upload_deadline_s"])
         self.n_ticks = int(self.scenario["n_ticks"])

@@ -14,7 +14,6 @@ frequency of one period). Domain logic lives in the pure modules; this file only
 from __future__ import annotations
 
 import datetime as dt
-import json
 import sys
 import time
 from collections import Counter
@@ -32,11 +31,14 @@ from tso_node.fcuc import DayAheadResult
 from tso_node.figures import plot_day_ahead
 from tso_node.frequency import simulate_schedule_period
 from tsodso_core.ros import (
+    HOST_GROUPS_PARAMETER,
+    KEYSTORE_PARAMETER,
     QOS_LATCHED,
     QOS_LATCHED_OFFERS,
     QOS_STREAM,
     Bounds,
     declare_parameters,
+    host_agents,
     spin_node,
 )
 from tsodso_core.runfolder import write_json
@@ -85,18 +87,8 @@ PARAMETERS = {
         "firm FR: wall seconds to wait for every EV's offer before re-planning without them",
         Bounds(0.0),
     ),
-    "keystore": (
-        ParameterType.PARAMETER_STRING,
-        "",
-        "run.security: signed: the keystore with this node's private key and every party's "
-        "public key (scripts/keys; scripts/launch.py provisions one for a local run)",
-    ),
-    "host_groups": (
-        ParameterType.PARAMETER_STRING,
-        "",
-        "JSON {host: {ev_id: IEEE bus}}: the EV agents each host may offer for (run.security: "
-        "signed; '' = any); written by scripts/launch.py",
-    ),
+    "keystore": KEYSTORE_PARAMETER,
+    "host_groups": HOST_GROUPS_PARAMETER,
 }
 FOREIGN_AGENTS = "EV agents outside the host's group"
 PUBLISHED = "published /tso/day_ahead"  # logged with the final schedule (for people to read)
@@ -128,8 +120,7 @@ class TsoNode(Node):
             self.signer, self.verifier = load_party(p["keystore"], self.get_name())
         self.round_id = ""  # run id of the schedule out (firm offers answer it)
         self.offers_rejected: Counter[tuple[str, str]] = Counter()
-        groups = json.loads(p["host_groups"]) if p["host_groups"].strip() else {}
-        self.groups = {str(h): set(evs) for h, evs in groups.items()}
+        self.groups = host_agents(p["host_groups"])
         self.pub = self.create_publisher(DayAheadSchedule, "/tso/day_ahead", QOS_LATCHED)
         if self.firm:
             self.create_subscription(

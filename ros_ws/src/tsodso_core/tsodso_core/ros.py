@@ -25,6 +25,29 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 # Per-tick streams (/clock, /dso/grid_state, /ev/dispatch): reliable, volatile, room for a
 # slow subscriber to fall 100 ticks behind without losing one.
+# run.security: signed: every signing node's keystore parameter (tsodso_core.signing)
+KEYSTORE_PARAMETER = (
+    ParameterType.PARAMETER_STRING,
+    "",
+    "run.security: signed: the keystore with this node's private key and every party's public "
+    "key (scripts/keys; scripts/launch.py provisions one for a local run)",
+)
+# The launcher's {host: {ev_id: bus}}, where a receiver checks which agents a host speaks for
+HOST_GROUPS_PARAMETER = (
+    ParameterType.PARAMETER_STRING,
+    "",
+    "JSON {host: {ev_id: IEEE bus}}: the EVs each host may dispatch, offer or upload for "
+    "('' = any); written by scripts/launch.py",
+)
+
+
+def host_agents(text: str) -> dict[str, set[str]]:
+    """The ``host_groups`` parameter as {host: its EV agent ids} ('' = no groups known)."""
+    import json
+
+    return {str(h): set(evs) for h, evs in json.loads(text).items()} if text.strip() else {}
+
+
 QOS_STREAM = QoSProfile(
     depth=100,
     reliability=ReliabilityPolicy.RELIABLE,
