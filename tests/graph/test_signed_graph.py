@@ -78,7 +78,7 @@ def test_a_rogue_that_copies_a_host_is_rejected_and_the_day_is_unchanged(
     master = tmp_path / "edge" / "keys" / "master"
     init_keystore(master, ["dso_node", "tso_node", "lapg_trainer", *HOSTS, "operator"])
     earlier = _day(tmp_path, "earlier", "--set", f"run.keystore={master}")
-    reference = _day(tmp_path, "reference")
+    reference = earlier  # the same day without the rogue (keys do not enter the results)
     topo = topology_of(3)  # hosts 0, 1: the EV hosts; host 2: the rogue
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
     init_keystore(tmp_path / "rogue_keys", ["rogue"])

@@ -50,14 +50,7 @@ FORGER = Path(__file__).with_name("forger.py")
 
 
 @pytest.mark.fast  # the fast tier's training through the graph
-@pytest.mark.parametrize(
-    "forecast",
-    [
-        "perfect",
-        pytest.param("declared", marks=pytest.mark.full),
-        pytest.param("forged", marks=pytest.mark.full),  # perfect, with a forger on the domain
-    ],
-)
+@pytest.mark.parametrize("forecast", ["perfect", pytest.param("declared", marks=pytest.mark.full)])
 def test_graph_training_equals_offline(
     launch, ros_domain: int, tmp_path: Path, monkeypatch, forecast: str
 ) -> None:
@@ -71,8 +64,8 @@ def test_graph_training_equals_offline(
     torch.set_num_threads(1)  # as every node and the trainer CLI: float32 rounding depends on it
     n_iter = 4
     extra = DECLARED if forecast == "declared" else ()
-    forger = None
-    if forecast == "forged":
+    forger = None  # under perfect, a forger uploads poison in ev_host_home's name meanwhile
+    if forecast == "perfect":
         from edge_runs import Proc
 
         from tsodso_core.signing import init_keystore
