@@ -222,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
             keystore=keystore,
         )
         if keystore and not args.dry_run:
-            provision_keys(keystore, scenario, run_dir, specs)
+            provision_keys(keystore, scenario, specs)
     except PlanError as exc:
         print(f"launch.py: error: {exc}", file=sys.stderr)
         return 2
@@ -276,7 +276,7 @@ def keystore_of(scenario: dict, run_dir: Path, host: str | None) -> str:
     return str(run_dir / "keys")
 
 
-def provision_keys(keystore: str, scenario: dict, run_dir: Path, specs: list) -> None:
+def provision_keys(keystore: str, scenario: dict, specs: list) -> None:
     """Make the keys of a run-folder keystore; check a given one holds this machine's keys."""
     from tsodso_bringup.plan import PlanError, signing_parties
     from tsodso_core.signing import KeyStoreError, Signer, init_keystore, public_keys
