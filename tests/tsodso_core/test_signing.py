@@ -53,6 +53,11 @@ def test_init_makes_private_keys_0600_keeps_them_and_rotates_on_replace(keystore
     assert init_keystore(keystore, ["dso_node"], replace=True) == ["dso_node"]
     assert (keystore / "public" / "dso_node.pub").read_bytes() != before
     assert (keystore / "public" / "ev_host_home.pub").is_file()
+    # A machine's keystore holds others' public keys only: init never replaces those.
+    (keystore / "private" / "ev_host_office.pem").unlink()
+    office = (keystore / "public" / "ev_host_office.pub").read_bytes()
+    assert init_keystore(keystore, ["ev_host_office"]) == []
+    assert (keystore / "public" / "ev_host_office.pub").read_bytes() == office
 
 
 def test_a_signature_verifies_and_each_tampering_has_its_cause(keystore: Path) -> None:

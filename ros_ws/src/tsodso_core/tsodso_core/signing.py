@@ -128,7 +128,9 @@ def _public_pem(key: Ed25519PublicKey) -> bytes:
 def init_keystore(keystore: Path, parties: Sequence[str], replace: bool = False) -> list[str]:
     """Make a key pair for each party without one (all of them with ``replace``: rotation).
 
-    Returns the parties given a new key. Private keys are written 0600 in a 0700 folder.
+    A party whose public key is here has one (its private key may live on its own machine),
+    so it is kept. Returns the parties given a new key. Private keys are written 0600 in a
+    0700 folder.
     """
     keystore = Path(keystore)
     (keystore / "public").mkdir(parents=True, exist_ok=True)
@@ -139,7 +141,11 @@ def init_keystore(keystore: Path, parties: Sequence[str], replace: bool = False)
         if not party or "/" in party or party.startswith("."):
             raise KeyStoreError(f"party name {party!r}: give a node name such as ev_host_home")
         priv, pub = private_path(keystore, party), public_path(keystore, party)
-        if priv.exists() and pub.exists() and not replace:
+        if not replace and pub.exists():
+            continue  # the party has a key: here, or its private half on its own machine
+        if not replace and priv.exists():  # only the public half is lost: derive it again
+            key = serialization.load_pem_private_key(priv.read_bytes(), password=None)
+            pub.write_bytes(_public_pem(key.public_key()))
             continue
         key = Ed25519PrivateKey.generate()
         pem = key.private_bytes(
