@@ -190,7 +190,6 @@ def security_ms(n_ev: int, n_hosts: int, n_bus: int, repeats: int = 200) -> dict
     from tsodso_core.signed import (
         DISPATCH,
         GRID_STATE,
-        dispatch_digest,
         envelope_of,
         grid_state_digest,
         seal,
@@ -228,14 +227,14 @@ def security_ms(n_ev: int, n_hosts: int, n_bus: int, repeats: int = 200) -> dict
             times.append(time.perf_counter() - t0)
         return float(np.median(times) * 1000.0)
 
-    sign = timed(lambda: seal(msgs[0], keys[hosts[0]], DISPATCH, run, 5, dispatch_digest))
+    sign = timed(lambda: seal(msgs[0], keys[hosts[0]], DISPATCH, run, 5))
     for h, m in zip(hosts, msgs, strict=True):
-        seal(m, keys[h], DISPATCH, run, 5, dispatch_digest)
+        seal(m, keys[h], DISPATCH, run, 5)
     causes: list[str] = []
     check_one = timed(lambda: causes.append(gate.check_message(msgs[-1], run, 5)))
     check_all = timed(lambda: causes.extend(gate.check_message(m, run, 5) for m in msgs))
     assert set(causes) == {""}, set(causes)
-    seal_state = timed(lambda: seal(state, keys["dso_node"], GRID_STATE, run, 5, grid_state_digest))
+    seal_state = timed(lambda: seal(state, keys["dso_node"], GRID_STATE, run, 5))
     env = envelope_of(state, GRID_STATE, 5, "dso_node")
     check_state = timed(lambda: verifier.check(env, grid_state_digest(state), run))
     parts = {

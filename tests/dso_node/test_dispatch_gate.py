@@ -128,7 +128,7 @@ def test_power_must_be_physically_possible_whatever_the_sender() -> None:
 def _message(keystore, host: str, tick: int, run: str, signer: str | None = None):
     from types import SimpleNamespace
 
-    from tsodso_core.signed import DISPATCH, dispatch_digest, seal
+    from tsodso_core.signed import DISPATCH, seal
     from tsodso_core.signing import Signer
 
     msg = SimpleNamespace(
@@ -143,7 +143,7 @@ def _message(keystore, host: str, tick: int, run: str, signer: str | None = None
         **_fields([18], p=[2.0]),
     )
     key = Signer.from_keystore(keystore, signer or host)
-    seal(msg, key, DISPATCH, run, tick, dispatch_digest)
+    seal(msg, key, DISPATCH, run, tick)
     return msg
 
 

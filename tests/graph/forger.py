@@ -20,7 +20,7 @@ import numpy as np
 import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from tsodso_core.signed import UPLOAD, seal, upload_digest
+from tsodso_core.signed import UPLOAD, seal
 from tsodso_core.signing import Signer
 from tsodso_msgs.msg import EvDispatch, LapgReport, PolicyParameters
 from tsodso_msgs.srv import UploadInnovation
@@ -78,7 +78,7 @@ def main() -> int:
                 )
                 req.innovation_sq_norm, req.n_samples, req.forced = 1e9, 16, True
                 if kind == "wrong_key":
-                    seal(req, key, UPLOAD, msg.run_id, k, upload_digest)
+                    seal(req, key, UPLOAD, msg.run_id, k)
                 client.call_async(req).add_done_callback(answered)
                 sent[kind] += 1
         report = LapgReport(host=args.impersonate, iteration=k, skipped_agent_ids=agents)

@@ -34,7 +34,7 @@ import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from tsodso_core.signed import DISPATCH, dispatch_digest, seal
+from tsodso_core.signed import DISPATCH, seal
 from tsodso_core.signing import Signer
 from tsodso_msgs.msg import EvDispatch, GridState
 
@@ -114,7 +114,7 @@ def main() -> int:
         if key is not None:  # signed by the rogue, the sender field still the host's
             for kind, implausible in (("wrong_key", False), ("implausible", True)):
                 m = forged(msg, nxt, implausible)
-                seal(m, key, DISPATCH, msg.run_id, nxt, dispatch_digest)
+                seal(m, key, DISPATCH, msg.run_id, nxt)
                 publish(m)
                 sent[kind] += 1
         m = forged(msg, nxt)

@@ -59,7 +59,7 @@ def peer(ros_domain: int, tmp_path: Path):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
 
-    from tsodso_core.signed import DAY_AHEAD, day_ahead_digest, seal
+    from tsodso_core.signed import DAY_AHEAD, seal
     from tsodso_core.signing import Signer, init_keystore, new_run_id
     from tsodso_msgs.msg import DayAheadSchedule, GridState
     from tsodso_msgs.srv import RunDay, SolveDayAhead
@@ -85,7 +85,7 @@ def peer(ros_domain: int, tmp_path: Path):
             dso_bus_index=DSO_BUS_INDEX,
         )
         res.schedule.lmp_gbp_per_mwh = LMP.ravel()
-        seal(res.schedule, tso_key, DAY_AHEAD, new_run_id(), 1, day_ahead_digest)
+        seal(res.schedule, tso_key, DAY_AHEAD, new_run_id(), 1)
         return res
 
     node.create_service(SolveDayAhead, "/tso/solve_day_ahead", solve)

@@ -117,7 +117,7 @@ def test_a_sealed_dispatch_verifies_for_its_host_and_tick(keystore: Path) -> Non
         signature="",
     )
     run = new_run_id()
-    seal(msg, Signer.from_keystore(keystore, "ev_host_home"), DISPATCH, run, 4, dispatch_digest)
+    seal(msg, Signer.from_keystore(keystore, "ev_host_home"), DISPATCH, run, 4)
     verifier = Verifier.from_keystore(keystore)
     env = envelope_of(msg, DISPATCH, msg.tick, msg.host)
     assert verifier.check(env, dispatch_digest(msg), run) == ""

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from tsodso_core.signed import DISPATCH, dispatch_digest, envelope_of
+from tsodso_core.signed import DISPATCH, verify
 from tsodso_core.signing import NOT_OPEN, Verifier
 
 UNEXPECTED_HOST = "host not expected"
@@ -146,8 +146,7 @@ class DispatchGate:
         cause = self.check(msg.host, list(msg.ev_id), fields)
         if cause or self.verifier is None:
             return cause
-        env = envelope_of(msg, DISPATCH, int(msg.tick), msg.host)
-        cause = self.verifier.check(env, dispatch_digest(msg), run_id)
+        cause = verify(self.verifier, msg, DISPATCH, int(msg.tick), msg.host, run_id)
         if cause:
             return cause
         return NOT_OPEN if int(msg.tick) != int(tick_open) else ""

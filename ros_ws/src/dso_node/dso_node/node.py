@@ -60,12 +60,9 @@ from tsodso_core.signed import (
     DAY_AHEAD,
     GRID_STATE,
     RUN,
-    day_ahead_digest,
     dispatch_digest,
-    envelope_of,
-    grid_state_digest,
-    run_digest,
     seal,
+    verify,
 )
 from tsodso_core.signing import Signer, Verifier, load_party, new_run_id
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState, RunAnnouncement
@@ -225,8 +222,7 @@ class DsoNode(Node):
         msg = RunAnnouncement(sender=self.get_name(), run_id=self.run_id)
         msg.day = "" if self.p["train_mode"] else self.model.day.isoformat()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.payload_sha256 = run_digest(msg)
-        msg.signature = self.signer.sign(RUN, self.run_id, 0, msg.payload_sha256)
+        seal(msg, self.signer, RUN, self.run_id, 0)
         self.run_pub = self.create_publisher(RunAnnouncement, "/dso/run", QOS_LATCHED)
         self.run_pub.publish(msg)
         self.get_logger().info(f"run.security signed: run {self.run_id[:12]} announced on /dso/run")
@@ -289,8 +285,7 @@ class DsoNode(Node):
         """'' if a final schedule is the TSO's (or run.security is off), else the cause."""
         if self.gate.verifier is None:
             return ""
-        env = envelope_of(msg, DAY_AHEAD, 1, "tso_node")
-        cause = self.gate.verifier.check(env, day_ahead_digest(msg), msg.run_id)
+        cause = verify(self.gate.verifier, msg, DAY_AHEAD, 1, "tso_node", msg.run_id)
         return f"not signed by tso_node ({cause})" if cause else ""
 
     # --- the day ----------------------------------------------------------------------------
@@ -385,7 +380,7 @@ class DsoNode(Node):
             msg.settled_dispatch_sha256 = list(settled.values())
             msg.n_dispatch_rejected = self.gate.n_rejected
             if self.signer is not None:
-                seal(msg, self.signer, GRID_STATE, self.run_id, tick, grid_state_digest)
+                seal(msg, self.signer, GRID_STATE, self.run_id, tick)
             self.state_pub.publish(msg)
             published_s = time.monotonic()
             if self.ticks_csv is not None:

@@ -60,14 +60,10 @@ from tsodso_core.signed import (
     LOAD_POLICY,
     RESERVE_OFFER,
     RUN,
-    day_ahead_digest,
     dispatch_digest,
-    envelope_of,
-    grid_state_digest,
     load_policy_digest,
-    reserve_offer_digest,
-    run_digest,
     seal,
+    verify,
 )
 from tsodso_core.signing import OPERATOR, Envelope, Signer, Verifier, load_party
 from tsodso_msgs.msg import DayAheadSchedule, EvDispatch, GridState, ReserveOffer, RunAnnouncement
@@ -232,8 +228,8 @@ class EvHostNode(Node):
             )
             return
         if self.verifier is not None:
-            env = envelope_of(msg, DAY_AHEAD, int(not msg.first_round), TSO)
-            cause = self.verifier.check(env, day_ahead_digest(msg), msg.run_id)
+            seq = int(not msg.first_round)
+            cause = verify(self.verifier, msg, DAY_AHEAD, seq, TSO, msg.run_id)
             if cause:
                 self.get_logger().error(
                     f"ignored a /tso/day_ahead for {msg.day}: not signed by {TSO} ({cause})"
@@ -273,7 +269,7 @@ class EvHostNode(Node):
         out.n_periods = int(offer_kw.shape[0])
         out.reserve_kw = np.ascontiguousarray(offer_kw, dtype=float).ravel()
         if self.signer is not None:  # for the first round it answers (its run id)
-            seal(out, self.signer, RESERVE_OFFER, msg.run_id, 0, reserve_offer_digest)
+            seal(out, self.signer, RESERVE_OFFER, msg.run_id, 0)
         if self.offer_pub is None:
             self.offer_pub = self.create_publisher(ReserveOffer, "/ev/reserve_offer", QOS_LATCHED)
         self.offer_pub.publish(out)
@@ -285,8 +281,7 @@ class EvHostNode(Node):
 
     def _on_run(self, msg: RunAnnouncement) -> None:
         """The DSO's nonce of the run: every dispatch is signed for it (run.security: signed)."""
-        env = envelope_of(msg, RUN, 0, msg.sender)
-        cause = self.verifier.check(env, run_digest(msg), msg.run_id)
+        cause = verify(self.verifier, msg, RUN, 0, msg.sender, msg.run_id)
         if msg.sender != DSO or cause or msg.day not in ("", self.host.day.isoformat()):
             why = cause or (f"sender {msg.sender!r}" if msg.sender != DSO else f"day {msg.day}")
             self.get_logger().warning(f"ignored a /dso/run announcement: {why}")
@@ -403,7 +398,7 @@ class EvHostNode(Node):
         out.fr_scheduled_kw = d.fr_scheduled_kw
         out.energy_kwh = h.fleet_day.energy_kwh.copy()
         if self.signer is not None:
-            self.sent_sha256 = seal(out, self.signer, DISPATCH, self.run_id, tick, dispatch_digest)
+            self.sent_sha256 = seal(out, self.signer, DISPATCH, self.run_id, tick)
         else:
             self.sent_sha256 = dispatch_digest(out)
         self.pub.publish(out)
@@ -427,9 +422,7 @@ class EvHostNode(Node):
         if self._tick_of(msg.header.stamp.sec) != tick:
             return  # a settlement of another day (an earlier training episode)
         if self.verifier is not None:
-            cause = self.verifier.check(
-                envelope_of(msg, GRID_STATE, tick, DSO), grid_state_digest(msg), self.run_id or ""
-            )
+            cause = verify(self.verifier, msg, GRID_STATE, tick, DSO, self.run_id or "")
             if cause:
                 self.get_logger().error(
                     f"tick {tick}: ignored a /dso/grid_state not signed by {DSO} for this run "

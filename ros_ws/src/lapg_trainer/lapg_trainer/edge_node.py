@@ -31,11 +31,8 @@ from tsodso_core.signed import (
     LAPG_REPORT,
     POLICY,
     UPLOAD,
-    envelope_of,
-    lapg_report_digest,
-    policy_digest,
     seal,
-    upload_digest,
+    verify,
 )
 from tsodso_msgs.msg import DayAheadSchedule, LapgReport, PolicyParameters
 from tsodso_msgs.srv import UploadInnovation
@@ -81,8 +78,7 @@ class EdgeHostNode(EvHostNode):
         if key == self.key:
             return
         if self.verifier is not None:
-            env = envelope_of(msg, POLICY, msg.iteration, TRAINER)
-            cause = self.verifier.check(env, policy_digest(msg), msg.run_id)
+            cause = verify(self.verifier, msg, POLICY, msg.iteration, TRAINER, msg.run_id)
             if cause:
                 self.get_logger().error(
                     f"ignored a /lapg/policy of iteration {msg.iteration}: not the trainer's "
@@ -163,7 +159,7 @@ class EdgeHostNode(EvHostNode):
             )
         if self.signer is not None:
             for r in requests:
-                seal(r, self.signer, UPLOAD, self.trainer_run_id, r.iteration, upload_digest)
+                seal(r, self.signer, UPLOAD, self.trainer_run_id, r.iteration)
         sent_bytes = sum(len(serialize_message(r)) for r in requests)
         self.uploads = _Uploads(self, [int(i) for i in up], requests, res)
         self.uploads.send_next()
@@ -192,14 +188,7 @@ class EdgeHostNode(EvHostNode):
             msg.obs_mean, msg.obs_var = res.obs_mean, res.obs_var
             msg.episode_reward_gbp = res.reward_gbp
         if self.signer is not None:
-            seal(
-                msg,
-                self.signer,
-                LAPG_REPORT,
-                self.trainer_run_id,
-                msg.iteration,
-                lapg_report_digest,
-            )
+            seal(msg, self.signer, LAPG_REPORT, self.trainer_run_id, msg.iteration)
         self.report_pub.publish(msg)
 
 

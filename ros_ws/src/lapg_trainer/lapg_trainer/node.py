@@ -50,11 +50,8 @@ from tsodso_core.signed import (
     LAPG_REPORT,
     POLICY,
     UPLOAD,
-    envelope_of,
-    lapg_report_digest,
-    policy_digest,
     seal,
-    upload_digest,
+    verify,
 )
 from tsodso_core.signing import NOT_OPEN, Signer, Verifier, load_party, new_run_id
 from tsodso_msgs.msg import GridState, LapgReport, PolicyParameters
@@ -197,9 +194,7 @@ class LapgTrainerNode(Node):
     ) -> UploadInnovation.Response:
         res.iteration = self.core.iteration
         log = self.log
-        cause = self._unauthentic(
-            envelope_of(req, UPLOAD, req.iteration, req.host), upload_digest(req), req.iteration
-        )
+        cause = self._unauthentic(req, UPLOAD, req.iteration, req.host)
         if not cause and req.host in self.groups and req.agent_id not in self.groups[req.host]:
             cause = FOREIGN_AGENT
         if cause:
@@ -218,12 +213,12 @@ class LapgTrainerNode(Node):
         res.accepted, res.message = True, "accepted"
         return res
 
-    def _unauthentic(self, env, digest: str, iteration: int) -> str:
+    def _unauthentic(self, msg, kind: str, iteration: int, host: str) -> str:
         """'' if a host's upload or report is signed by it for this run and the open iteration
         (or run.security is off), else the cause."""
         if self.verifier is None:
             return ""
-        cause = self.verifier.check(env, digest, self.run_id)
+        cause = verify(self.verifier, msg, kind, iteration, host, self.run_id)
         if not cause and (self.log is None or int(iteration) != self.log.iteration):
             cause = NOT_OPEN
         return cause
@@ -240,8 +235,7 @@ class LapgTrainerNode(Node):
     def _on_report(self, msg: LapgReport) -> None:
         if self.log is None or msg.iteration != self.log.iteration or msg.host not in self.hosts:
             return
-        env = envelope_of(msg, LAPG_REPORT, msg.iteration, msg.host)
-        cause = self._unauthentic(env, lapg_report_digest(msg), msg.iteration)
+        cause = self._unauthentic(msg, LAPG_REPORT, msg.iteration, msg.host)
         if cause:
             self._reject("report", msg.host, cause)
             return
@@ -332,7 +326,7 @@ class LapgTrainerNode(Node):
             setattr(msg, name, value)
         msg.header.stamp = self.get_clock().now().to_msg()
         if self.signer is not None:
-            seal(msg, self.signer, POLICY, self.run_id, msg.iteration, policy_digest)
+            seal(msg, self.signer, POLICY, self.run_id, msg.iteration)
         self.pub.publish(msg)
         self.run_day_req = RunDay.Request(**run_day_fields(fields))
         self._send_run_day()

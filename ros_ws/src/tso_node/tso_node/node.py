@@ -46,10 +46,8 @@ from tsodso_core.scenario import ScenarioError, firm_fr, load_scenario
 from tsodso_core.signed import (
     DAY_AHEAD,
     RESERVE_OFFER,
-    day_ahead_digest,
-    envelope_of,
-    reserve_offer_digest,
     seal,
+    verify,
 )
 from tsodso_core.signing import Signer, Verifier, load_party, new_run_id
 from tsodso_msgs.msg import DayAheadSchedule, ReserveOffer
@@ -185,7 +183,7 @@ class TsoNode(Node):
             setattr(msg, name, value)
         msg.header.stamp = self.get_clock().now().to_msg()
         if self.signer is not None:  # sequence: 0 the first round, 1 the final schedule
-            seal(msg, self.signer, DAY_AHEAD, self.round_id, int(final), day_ahead_digest)
+            seal(msg, self.signer, DAY_AHEAD, self.round_id, int(final))
         return msg
 
     def _write(self, result: DayAheadResult, kind: str = "") -> None:
@@ -202,8 +200,7 @@ class TsoNode(Node):
         (or run.security is off); else the cause."""
         if self.verifier is None:
             return ""
-        env = envelope_of(msg, RESERVE_OFFER, 0, msg.host)
-        cause = self.verifier.check(env, reserve_offer_digest(msg), self.round_id)
+        cause = verify(self.verifier, msg, RESERVE_OFFER, 0, msg.host, self.round_id)
         if not cause and msg.host in self.groups and not set(msg.ev_id) <= self.groups[msg.host]:
             cause = FOREIGN_AGENTS
         return cause

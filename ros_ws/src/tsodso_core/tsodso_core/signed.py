@@ -8,10 +8,10 @@ listed is not protected (the counters and solver diagnostics of ``GridState``, f
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
-from tsodso_core.signing import Envelope, Signer, payload_digest
+from tsodso_core.signing import Envelope, Signer, Verifier, payload_digest
 
 DISPATCH = "dispatch"
 GRID_STATE = "grid_state"
@@ -168,10 +168,24 @@ def load_policy_digest(host: str, path: str) -> str:
     return payload_digest([("s", host), ("s", path)])
 
 
-def seal(msg: Any, signer: Signer, kind: str, run_id: str, seq: int, digest: Callable) -> str:
-    """Fill ``msg``'s run_id, payload_sha256 and signature; returns the digest."""
+# The payload digest of each kind of message (a LoadPolicy request is digested by its fields)
+DIGEST_OF: dict[str, Callable[[Any], str]] = {
+    DISPATCH: dispatch_digest,
+    GRID_STATE: grid_state_digest,
+    RUN: run_digest,
+    RESERVE_OFFER: reserve_offer_digest,
+    DAY_AHEAD: day_ahead_digest,
+    POLICY: policy_digest,
+    UPLOAD: upload_digest,
+    LAPG_REPORT: lapg_report_digest,
+}
+
+
+def seal(msg: Any, signer: Signer, kind: str, run_id: str, seq: int) -> str:
+    """Fill ``msg``'s run_id, payload_sha256 (its kind's digest) and signature; returns the
+    digest."""
     msg.run_id = run_id
-    msg.payload_sha256 = digest(msg)
+    msg.payload_sha256 = DIGEST_OF[kind](msg)
     msg.signature = signer.sign(kind, run_id, seq, msg.payload_sha256)
     return msg.payload_sha256
 
@@ -179,3 +193,11 @@ def seal(msg: Any, signer: Signer, kind: str, run_id: str, seq: int, digest: Cal
 def envelope_of(msg: Any, kind: str, seq: int, sender: str) -> Envelope:
     """The envelope a received ``msg`` claims (its sender and sequence named by the caller)."""
     return Envelope(kind, msg.run_id, int(seq), sender, msg.payload_sha256, msg.signature)
+
+
+def verify(
+    verifier: Verifier, msg: Any, kind: str, seq: int, sender: str, run_id: str | Sequence[str]
+) -> str:
+    """'' if ``msg`` is ``sender``'s signature of its payload as ``kind`` number ``seq`` for
+    ``run_id``, else the cause (tsodso_core.signing)."""
+    return verifier.check(envelope_of(msg, kind, seq, sender), DIGEST_OF[kind](msg), run_id)
