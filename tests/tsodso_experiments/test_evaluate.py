@@ -4,6 +4,7 @@ learning report's summary from run folders."""
 from __future__ import annotations
 
 import csv
+import datetime as dt
 import json
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from tsodso_experiments import report
 from tsodso_experiments.evaluate import (
     COLUMNS,
     FREQ_COLUMNS,
+    EvaluationError,
     main,
     parse_eval_days,
 )
@@ -197,6 +199,22 @@ def test_a_cut_off_evaluation_resumes_with_the_days_it_lacks(tmp_path: Path, pro
 def test_december_is_all_31_test_days() -> None:
     days = parse_eval_days("december")
     assert len(days) == 31 and days[0].isoformat() == "2016-12-01"
+
+
+def test_training_days_only_with_split_train() -> None:
+    """Choosing among policies happens on training days (--split train), never on December;
+    a day of the other split is refused, naming the option that would take it."""
+    november = parse_eval_days("november", "train")
+    assert len(november) == 30 and {d.month for d in november} == {11}
+    assert parse_eval_days("2016-03-02,2016-03-02", "train") == [dt.date(2016, 3, 2)]
+    with pytest.raises(EvaluationError, match="--split train"):
+        parse_eval_days("2016-11-03")
+    with pytest.raises(EvaluationError, match="--split train"):
+        parse_eval_days("november")
+    with pytest.raises(EvaluationError, match="--split test"):
+        parse_eval_days("december", "train")
+    with pytest.raises(EvaluationError, match="not a training day"):
+        parse_eval_days("2016-12-07", "train")
 
 
 # ----------------------------------------------------------------------------- report

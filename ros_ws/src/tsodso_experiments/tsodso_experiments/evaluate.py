@@ -36,6 +36,7 @@ number.
 from __future__ import annotations
 
 import argparse
+import calendar
 import csv
 import datetime as dt
 import json
@@ -75,6 +76,7 @@ from .compare import typed_row
 ADMM_SCENARIOS = 5
 
 RULE_PREFIX = "rule:"
+MONTHS = tuple(calendar.month_name[m].lower() for m in range(1, 13))  # --days by month
 #: a delivered nadir counts as below its limit only by more than this (1 mHz, the resolution
 #: frequency is reported at), so solver rounding of a binding limit does not count
 NADIR_TOL_HZ = 1e-3
@@ -369,11 +371,23 @@ def evaluate_day(
     return row, freq
 
 
-def parse_eval_days(text: str) -> list[dt.date]:
-    """``december`` (all 31 test days) or comma-separated December days YYYY-MM-DD."""
-    if text.strip().lower() == "december":
-        return days_of_split("test")
-    test = set(days_of_split("test"))
+def parse_eval_days(text: str, split: str = "test") -> list[dt.date]:
+    """Days of ``split``: a month's name (``december``: the 31 test days; ``november`` … on the
+    training split) or comma-separated days YYYY-MM-DD.
+
+    The test split is where methods are reported; the training split (``--split train``) is
+    where a policy, a seed or a setting may be chosen. A day of the other split is refused."""
+    pool = days_of_split(split)
+    month = text.strip().lower()
+    if month in MONTHS:
+        days = [d for d in pool if d.month == MONTHS.index(month) + 1]
+        if not days:
+            other = "test" if split == "train" else "train"
+            raise EvaluationError(
+                f"{month} has no {split} days (it is in the {other} split: pass --split {other})"
+            )
+        return days
+    allowed = set(pool)
     out = []
     for tok in text.split(","):
         try:
@@ -382,10 +396,12 @@ def parse_eval_days(text: str) -> list[dt.date]:
             raise EvaluationError(
                 f"day {tok!r} is not YYYY-MM-DD (or use --days december)"
             ) from None
-        if day not in test:
+        if day not in allowed:
             raise EvaluationError(
                 f"{day} is not a test day: evaluation runs on December 2016 only (training "
-                "days are January-November)"
+                "days are January-November: choose among policies on them with --split train)"
+                if split == "test"
+                else f"{day} is not a training day: --split train takes January-November 2016"
             )
         out.append(day)
     return list(dict.fromkeys(out))
@@ -451,7 +467,18 @@ def build_parser() -> argparse.ArgumentParser:
         "admm-mpc (admm re-planned hourly), admm-perfect (on the realised day), "
         "rule:uncoordinated, rule:price_following",
     )
-    p.add_argument("--days", default="december", help="december or YYYY-MM-DD,YYYY-MM-DD")
+    p.add_argument(
+        "--days",
+        default="december",
+        help="a month (december; with --split train: january … november) or YYYY-MM-DD,…",
+    )
+    p.add_argument(
+        "--split",
+        default="test",
+        choices=("test", "train"),
+        help="test: December, where methods are reported; train: January-November, where a "
+        "policy or setting may be chosen (never on December)",
+    )
     p.add_argument("--out", default="runs/evaluation", help="output folder")
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override"
@@ -467,9 +494,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace, provider: DayAheadProvider | None = None) -> dict[str, Any]:
     """Every method on every day; the files written; the summary returned."""
-    days = parse_eval_days(args.days)
+    split = getattr(args, "split", "test")
+    days = parse_eval_days(args.days, split)
     scenario = load_scenario(args.scenario, dict(parse_override(s) for s in args.set))
-    env = TsoDsoEvEnv(scenario, provider=provider, split="test", days=days)
+    env = TsoDsoEvEnv(scenario, provider=provider, split=split, days=days)
     methods = [load_method(s, env.core) for s in args.policy.split(",") if s.strip()]
     if not methods:
         raise EvaluationError("--policy is empty: name at least one policy file or rule")
@@ -507,6 +535,7 @@ def run(args: argparse.Namespace, provider: DayAheadProvider | None = None) -> d
         "feeder": scenario["dso"]["feeder"],
         "n_ev": env.core.fleet.n,
         "cohort_size": float(env.core.fleet.config.cohort_size),
+        "split": split,
         "days": [d.isoformat() for d in days],
         "command": getattr(args, "command", "scripts/evaluate " + shlex.join(sys.argv[1:])),
         "methods": summarise(rows),
