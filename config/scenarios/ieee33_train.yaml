@@ -65,6 +65,7 @@ train:                     # lapg_trainer; every key and its range: lapg_trainer
   epochs: 1                # one gradient exchange per iteration: agents x iterations rounds
   minibatches: 1
   entropy_coef: 0.0
+  mean_bound_coef: 1.0     # the actor's bound term on its pre-Tanh mean (reports/learning-bound)
   advantage_norm: agent    # each agent standardises its own day's advantages
   reward_scale: 1.0        # GBP as they are: the critic's targets are O(1)
   lapg_d: 10

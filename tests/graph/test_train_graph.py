@@ -50,10 +50,11 @@ FORGER = Path(__file__).with_name("forger.py")
 
 
 @pytest.mark.fast  # the fast tier's training through the graph
-@pytest.mark.parametrize("forecast", ["perfect", pytest.param("declared", marks=pytest.mark.full)])
 def test_graph_training_equals_offline(
-    launch, ros_domain: int, tmp_path: Path, monkeypatch, forecast: str
+    launch, ros_domain: int, tmp_path: Path, monkeypatch
 ) -> None:
+    """Under ev.forecast: declared, the default (``perfect`` only hands the TSO another plan;
+    the offline side of that is tests/tsodso_experiments/test_perfect_reproduces.py)."""
     from ev_agents.checkpoint import load_policy
     from lapg_trainer.config import TrainConfig
     from lapg_trainer.train import Trainer, make_env
@@ -63,32 +64,26 @@ def test_graph_training_equals_offline(
     monkeypatch.setenv("TSODSO_CACHE_DIR", str(tmp_path / "cache"))
     torch.set_num_threads(1)  # as every node and the trainer CLI: float32 rounding depends on it
     n_iter = 4
-    extra = DECLARED if forecast == "declared" else ()
-    forger = None  # under perfect, a forger uploads poison in ev_host_home's name meanwhile
-    if forecast == "perfect":
-        from edge_runs import Proc
+    # meanwhile a forger uploads poison in ev_host_home's name
+    from edge_runs import Proc
 
-        from tsodso_core.signing import init_keystore
+    from tsodso_core.signing import UNSIGNED, WRONG_KEY, init_keystore
 
-        init_keystore(tmp_path / "forger_keys", ["forger"])
-        argv = [sys.executable, "-u", str(FORGER), "--impersonate", "ev_host_home"]
-        argv += ["--key", f"{tmp_path / 'forger_keys'},forger"]
-        forger = Proc(argv, dict(os.environ), tmp_path / "forger.log")
-    run = launch(str(SCENARIO), "--mode", "train", "--iterations", str(n_iter), *SMALL, *extra)
+    init_keystore(tmp_path / "forger_keys", ["forger"])
+    argv = [sys.executable, "-u", str(FORGER), "--impersonate", "ev_host_home"]
+    argv += ["--key", f"{tmp_path / 'forger_keys'},forger"]
+    forger = Proc(argv, dict(os.environ), tmp_path / "forger.log")
+    run = launch(str(SCENARIO), "--mode", "train", "--iterations", str(n_iter), *SMALL, *DECLARED)
     try:
         assert run.wait(400) == 0, run.output
     finally:
-        if forger is not None:
-            forger.stop()
-    if forger is not None:
-        from tsodso_core.signing import UNSIGNED, WRONG_KEY
-
-        sent = json.loads(forger.last_line())
-        assert sent["unsigned"] >= 1 and sent["wrong_key"] >= 1 and sent["reports"] >= 1, sent
-        assert sent["accepted"] == 0, sent
-        summary = json.loads((run.run_dir() / "train_summary.json").read_text())
-        causes = {(r["host"], r["cause"]) for r in summary["rejected"]}
-        assert {("ev_host_home", UNSIGNED), ("ev_host_home", WRONG_KEY)} <= causes, causes
+        forger.stop()
+    sent = json.loads(forger.last_line())
+    assert sent["unsigned"] >= 1 and sent["wrong_key"] >= 1 and sent["reports"] >= 1, sent
+    assert sent["accepted"] == 0, sent
+    summary = json.loads((run.run_dir() / "train_summary.json").read_text())
+    causes = {(r["host"], r["cause"]) for r in summary["rejected"]}
+    assert {("ev_host_home", UNSIGNED), ("ev_host_home", WRONG_KEY)} <= causes, causes
     run_dir = run.run_dir()
     rows = _rows(run_dir / "metrics.csv")
     assert [int(r["iteration"]) for r in rows] == list(range(n_iter))
@@ -102,13 +97,12 @@ def test_graph_training_equals_offline(
     days = [dt.date.fromisoformat(str(d)) for d in scenario["train"]["days"]]
     provider = DayAheadProvider.from_scenario(scenario, cache_dir=tmp_path / "cache")
     env = make_env(scenario, days, provider)
-    if forecast == "declared":  # the realised days are not their declarations
-        fleet = env.core.fleet
-        assert scenario["ev"]["forecast"] == "declared"
-        assert any(
-            not np.array_equal(fleet.day(d).connected[:16], fleet.declared_day(d).connected[:16])
-            for d in days
-        )
+    fleet = env.core.fleet  # the realised days are not their declarations
+    assert scenario["ev"]["forecast"] == "declared"
+    assert any(
+        not np.array_equal(fleet.day(d).connected[:16], fleet.declared_day(d).connected[:16])
+        for d in days
+    )
     trainer = Trainer(scenario, cfg, tmp_path / "offline", days, env, "test", progress=False)
     decisions: list[list[str]] = []
     select = trainer.learner.agents.select

@@ -1,15 +1,17 @@
 """A short LA-DPPO run learns: the trained policy beats the untrained one on held-out days.
 
 8 EVs, 16 ticks (00:00–04:00), 4 training days, 100 iterations per run (about 10 s), three
-seeds. The untrained policy offers half the scheduled FR reserve (a_fr = 0.5) and pays the
-penalty on the rest; learning to hold it and to stop charging at night lifts the held-out days'
-reward per EV. A single short run is noisy, so the test asks it of the mean over the seeds. With
-the scenario's hyper-parameters (reward_scale 1, per-agent advantage standardisation) seeds 1, 2,
-3 gave +0.34, +0.13, +0.06 GBP (mean +0.175; +0.34, +0.24, +0.25 before the TSO stopped at a
-node count and these days got other schedules); the same runs with the advantage's sign flipped
-stay below a third of the margin (earlier -0.39, -0.45, -0.44): that is what makes this a test
-of the learning and not of the environment. With the bound term on (train.mean_bound_coef 1,
-limit 2.5) the seeds gave -0.06, +0.15, +0.15, which is why it is not the default.
+seeds, the scenario's defaults (``ev.forecast: declared``, the actor's bound term on). The
+untrained policy offers half the scheduled FR reserve (a_fr = 0.5) and pays the penalty on the
+rest; learning to hold it and to stop charging at night lifts the held-out days' reward per EV.
+A single short run is noisy, so the test asks it of the mean over the seeds, and asks the same
+runs with the advantage's sign flipped to lose as much: that is what makes this a test of the
+learning and not of the environment. Seeds 1, 2, 3, mean gain per EV per held-out day
+(2026-12-22): +0.054 GBP, flipped −0.223 (under ``perfect``: +0.072 and −0.227). The bound term
+(train.mean_bound_coef 1) slows these first 100 iterations, where holding FR wants a_fr at its
+bound: without it the gains were +0.159 (declared) and +0.175 (perfect), flipped −0.238 and
+−0.411; over 800 iterations on the training days it is what keeps a_q from sticking at a bound
+(reports/learning-bound).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ pytestmark = pytest.mark.fast
 
 ITERATIONS = 100
 SEEDS = (1, 2, 3)
-MARGIN_GBP = 0.12  # mean over the seeds, per EV per held-out day
+MARGIN_GBP = 0.035  # mean over the seeds, per EV per held-out day
 
 
 def _improvement(scenario: dict, provider: DayAheadProvider, tmp_path) -> float:
@@ -58,4 +60,4 @@ def test_flipped_advantage_does_not_learn(
 ) -> None:
     gae = ppo.gae
     monkeypatch.setattr(ppo, "gae", lambda *a, **k: -gae(*a, **k))
-    assert _improvement(scenario, provider, tmp_path) < MARGIN_GBP / 3
+    assert _improvement(scenario, provider, tmp_path) < -MARGIN_GBP

@@ -114,7 +114,12 @@ def test_vectorised_equals_per_agent(scenario: dict, provider: DayAheadProvider)
     assert connected_any  # the comparison covered EVs that did something
     plan = vec.core.fleet_day.plan
     assert (plan.departure_tick < N_TICKS).any()  # and departures inside the window
-    assert vec.core.fleet_day.user_satisfaction() == 1.0
+    # the mapping guarantees the declared target by the declared departure: only an EV that left
+    # before it, or needed more than it declared, leaves short (ev.forecast: declared)
+    short = vec.core.fleet_day.departure_shortfall_kwh()
+    early = plan.departure_tick < plan.declared_departure_tick
+    more = plan.departure_target_kwh > plan.declared_target_kwh
+    assert np.all((early | more)[short > 1e-9])
 
 
 def test_step_is_consistent_with_its_inputs(scenario: dict, provider: DayAheadProvider) -> None:
@@ -354,16 +359,18 @@ def test_firm_fr_holds_the_tsos_replan_of_the_offer_and_is_secure(
 ) -> None:
     """Firm FR: the EVs offer R̂ of the first round, the TSO re-plans (tso_node.firm_replan),
     the EVs hold the re-plan's R̃' in full, and with what they deliver every period's nadir and
-    RoCoF are within their limits; the re-plan is cached beside the first round."""
+    RoCoF are within their limits; the re-plan is cached beside the first round. Under
+    ``perfect``: with declarations an EV that leaves early cannot hold what it offered (the
+    delivered FR then falls below R̃', as the frequency report shows)."""
     from ev_agents.network import ActorCritic
     from tsodso_experiments.evaluate import day_frequency
 
-    ev = {**scenario["ev"], "n_ev": N_EV, "fr_delivery": "firm"}
+    ev = {**scenario["ev"], "n_ev": N_EV, "fr_delivery": "firm", "forecast": "perfect"}
     env = make_env({**scenario, "ev": ev}, provider)
     core = env.core
     obs, _ = core.reset_arrays(day=DAYS[0])
     sched = core.schedule
-    first = provider.schedule(core.fleet.forecast(core.fleet.day(DAYS[0])), DAYS[0], N_TICKS)
+    first = provider.schedule(core.fleet.day_ahead(DAYS[0]), DAYS[0], N_TICKS)
     report = sched.day_ahead["firm_replan"]
     assert sched.cache_key != first.cache_key and sched.cache_path.is_file()
     assert (core.firm_offer_kw <= first.fr_scheduled_kw + 1e-6).all()
@@ -383,7 +390,7 @@ def test_firm_fr_holds_the_tsos_replan_of_the_offer_and_is_secure(
         assert row["rocof_hz_per_s"] <= row["rocof_limit_hz_per_s"] + 1e-6, row
     again = DayAheadProvider(cache_dir=provider.cache_dir)  # another process: from disk
     same = again.replanned_schedule(
-        core.fleet.forecast(core.fleet.day(DAYS[0])), DAYS[0], core.firm_offer_kw, N_TICKS
+        core.fleet.day_ahead(DAYS[0]), DAYS[0], core.firm_offer_kw, N_TICKS
     )
     assert again.n_replans == 0 and again.n_solves == 0
     np.testing.assert_array_equal(same.fr_scheduled_kw, sched.fr_scheduled_kw)
@@ -460,7 +467,7 @@ def test_env_and_live_graph_draw_one_fleet(scenario: dict, provider: DayAheadPro
     day = DAYS[0]
     planner = DayAheadPlanner.from_scenario({**live, "day": day})
     np.testing.assert_array_equal(
-        planner.forecast(day).connected, env.core.fleet.forecast(env.core.fleet.day(day)).connected
+        planner.forecast(day).connected, env.core.fleet.day_ahead(day).connected
     )
     host = EvHost({**live, "day": day}, [s["name"] for s in live["dso"]["stations"]], "h")
     assert host.ev_ids == list(fleet.agent_ids)

@@ -18,7 +18,7 @@ import pytest
 pytestmark = pytest.mark.full  # scripts/reproduce --quick, minutes
 
 REPO = Path(__file__).resolve().parents[2]
-DAYS = ["2016-12-07"]
+DAYS = ["2016-12-01"]  # Plan.small's test day
 
 
 def _reproduce(out: Path, *args: str) -> subprocess.CompletedProcess:
@@ -82,9 +82,7 @@ def test_scale_step(quick: Path) -> None:
     days = _rows(quick / "scale" / "revenue_big_days.csv")
     assert len(days) == 2 * len(DAYS) and {d["day"] for d in days} == set(DAYS)
     summary = json.loads((quick / "scale" / "summary.json").read_text())
-    [transfer] = summary["transfer"]
-    assert transfer["n_ev"] == 120 and transfer["days"] == [DAYS[0]]
-    assert 0.0 < transfer["share_of_oracle"] <= 1.0 + 1e-6
+    assert summary["transfer"] == []  # --quick runs no oracle on the 69-bus feeder
     fig = summary["figures"]
     assert fig["feeder"] == "ieee69" and 0 <= fig["critical_period"] < 96
     for name in ("big_sum.png", "big_cs.png", "big_freq.png", "revenue_big.md"):

@@ -85,10 +85,10 @@ class TrainConfig:
         0.0, "weight of the entropy bonus in the actor loss", min=0.0, max=10.0
     )
     mean_bound_coef: float = setting(
-        0.0,
+        1.0,
         "weight of the actor's bound term Σ relu(|z| − mean_bound_limit)² on the pre-Tanh mean "
         "z (0: none). Without it a_q got stuck at a bound in 3 of 6 declared runs "
-        "(reports/learning-declared); on trial in reports/learning-bound, off until it wins there",
+        "(reports/learning-declared); with 1 none of 6 did (reports/learning-bound)",
         min=0.0,
         max=1e6,
     )

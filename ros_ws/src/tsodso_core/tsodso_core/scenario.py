@@ -112,10 +112,10 @@ SCHEMA: dict[str, Field] = {
         ),
         forecast=Field(
             str,
-            "what day-ahead planners know of tomorrow's EVs: perfect (the realised sessions) or "
-            "declared (each driver's declared arrival, departure and need; the day then deviates "
-            "by errors fitted on ACN-Data, docs/forecast.md)",
-            default="perfect",
+            "what day-ahead planners know of tomorrow's EVs: declared (each driver's declared "
+            "arrival, departure and need; the day then deviates by errors fitted on ACN-Data, "
+            "docs/forecast.md) or perfect (the realised sessions: an upper reference)",
+            default="declared",
             choices=("perfect", "declared"),
         ),
         declarations=section(

@@ -21,7 +21,8 @@ finished is kept):
    in ``--quick``), then ``tsodso_experiments.scale``.
 
 ``--quick`` is the same pipeline, small: 3 iterations of each algorithm (seed 0) on three
-training days, one test day (the figure day), 120 EVs on the 69-bus feeder; it writes to
+training days, one test day (2016-12-01, also its figure day), 120 EVs on the 69-bus feeder
+without the oracle beside them; it writes to
 ``runs/reproduce-quick`` unless ``--out`` and is part of the test suite. The full run writes to
 ``reports/``.
 """
@@ -42,6 +43,10 @@ TRAIN_SCENARIO = "config/scenarios/ieee33_train.yaml"
 SCALE_SCENARIO = "config/scenarios/ieee69_test_day.yaml"
 ALGOS = ("la-dppo", "dppo", "ppo")
 STEPS = ("learning", "evaluation", "scale")
+# The settings the committed reports/learning, evaluation and scale were made under: the
+# defaults before issue 20 made the drivers' declarations and the actor's bound term the default.
+# Every command of the pipeline gets them, so that it regenerates those folders as they are.
+COMMITTED_SETTINGS = ("ev.forecast=perfect", "train.mean_bound_coef=0")
 
 
 class ReproduceError(RuntimeError):
@@ -82,16 +87,21 @@ class Plan:
     @classmethod
     def small(cls, out: Path, progress: bool) -> Plan:
         train = ("2016-03-02", "2016-06-15", "2016-11-16")  # training days (Jan–Nov) only
+        # One test day: a second cost CI 3 min (ADMM, the 69-bus TSO). The first of the month,
+        # not 2016-12-07, the full run's figure day: SCIP commits 12-07 in 45 s (33-bus fleet, a
+        # derated re-commitment) and 80 s (69-bus fleet; 12-08 168 s) and 12-01 at the root
+        # node in 2 s and 18 s. No oracle on the 69-bus feeder (its day-long SOCP is 1.5 min
+        # of Clarabel); the transfer check's logic is tested in tests/tsodso_experiments.
         return cls(
             out,
             True,
-            "2016-12-07",  # one test day: a second cost CI 3 min (ADMM, the 69-bus TSO)
-            "2016-12-07",
+            "2016-12-01",
+            "2016-12-01",
             3,
             (0,),
             train,
             (120,),
-            (120,),
+            (),
             progress=progress,
         )
 
@@ -109,10 +119,15 @@ def _bar(plan: Plan) -> list[str]:
     return [] if plan.progress else ["--no-progress"]
 
 
+def _sets() -> list[str]:
+    return [arg for kv in COMMITTED_SETTINGS for arg in ("--set", kv)]
+
+
 def _evaluate(plan: Plan, out: Path, policy: str, days: str, *extra: str) -> None:
     from .evaluate import main as evaluate
 
-    argv = ["--policy", policy, "--days", days, "--out", str(out), "--resume", *extra, *_bar(plan)]
+    argv = ["--policy", policy, "--days", days, "--out", str(out), "--resume", *_sets(), *extra]
+    argv += _bar(plan)
     _call("scripts/evaluate", evaluate, argv)
 
 
@@ -133,6 +148,7 @@ def learning(plan: Plan) -> Path:
             str(plan.iterations),
             str(ROOT / "runs" / f"learning-{plan.iterations}"),
             str(out),
+            *COMMITTED_SETTINGS,
         ]
         print(f"reproduce: {' '.join(cmd)}", flush=True)
         if subprocess.run(cmd, cwd=ROOT).returncode != 0:
@@ -153,6 +169,7 @@ def learning(plan: Plan) -> Path:
             "--evaluate",
             "--days",
             plan.test_days,
+            *_sets(),
             *_bar(plan),
         ],
     )
@@ -188,7 +205,7 @@ def _train(plan: Plan, runs: Path, algo: str, seed: int) -> None:
     ]
     if plan.train_days:
         argv += ["--days", *plan.train_days]
-    _call("scripts/train", train, [*argv, *_bar(plan)])
+    _call("scripts/train", train, [*argv, *_sets(), *_bar(plan)])
 
 
 def evaluation(plan: Plan) -> Path:
@@ -235,7 +252,7 @@ def evaluation(plan: Plan) -> Path:
             _call(
                 "python -m tsodso_experiments.day_figures",
                 day_figures,
-                ["--policy", policy, "--day", plan.figure_day, "--out", str(dest)],
+                ["--policy", policy, "--day", plan.figure_day, "--out", str(dest), *_sets()],
             )
     return out
 
@@ -300,7 +317,7 @@ def scale(plan: Plan) -> Path:
     _call(
         "python -m tsodso_experiments.scale",
         scale_main,
-        [*argv, "--evaluations", *map(str, folders), "--oracles", *map(str, oracles)],
+        [*argv, *_sets(), "--evaluations", *map(str, folders), "--oracles", *map(str, oracles)],
     )
     return out
 

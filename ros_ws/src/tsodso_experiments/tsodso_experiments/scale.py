@@ -46,7 +46,7 @@ import numpy as np
 
 from tso_node.frequency import FrequencyTrace, simulate_schedule_period
 from tsodso_core.runfolder import write_json
-from tsodso_core.scenario import ScenarioError, load_scenario
+from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv
 
 from .compare import read_rows
@@ -327,11 +327,15 @@ def plot_freq(
 
 
 def day_figures(
-    scenario_path: str, n_ev: int, policy: str, day_text: str, out: Path
+    scenario_path: str, n_ev: int, policy: str, day_text: str, out: Path, sets: list[str]
 ) -> dict[str, Any]:
-    """Run the policy and the rule through the day at n_ev EVs; write the three figures."""
+    """Run the policy and the rule through the day at n_ev EVs; write the three figures.
+
+    ``sets`` are scenario overrides (KEY=VALUE), as scripts/evaluate's ``--set``."""
     (day,) = parse_eval_days(day_text)
-    scenario = load_scenario(scenario_path, {"ev.n_ev": n_ev})
+    scenario = load_scenario(
+        scenario_path, {**dict(parse_override(s) for s in sets), "ev.n_ev": n_ev}
+    )
     env = TsoDsoEvEnv(scenario, split="test", days=[day])
     runs = {"with": policy, "without": RULE}
     rows, freq, fr = {}, {}, {}
@@ -403,6 +407,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--n-ev", type=int, default=500, help="EVs of the figures")
     p.add_argument("--no-figures", action="store_true", help="the table only")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="scenario override of the figures",
+    )
     args = p.parse_args(argv)
     try:
         fleets = [read_folder(f) for f in args.evaluations]
@@ -426,7 +437,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         write_table(rows, days_rows, args.out)
         if not args.no_figures:
             summary["figures"] = day_figures(
-                args.scenario, args.n_ev, args.policy, args.day, args.out
+                args.scenario, args.n_ev, args.policy, args.day, args.out, args.set
             )
     except (ScaleError, EvaluationError, ScenarioError) as exc:
         print(f"scale: {exc}", file=sys.stderr)
