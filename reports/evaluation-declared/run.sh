@@ -2,30 +2,41 @@
 # reports/evaluation-declared/: every method on the 31 December days under ev.forecast: declared
 # (the drivers' declarations plan the day ahead; the day deviates by the ACN-fitted errors,
 # docs/forecast.md). Each evaluation goes on with the days it lacks (--resume).
-#   reports/evaluation-declared/run.sh
-# The learned policies come from reports/learning/train_runs.sh 800 runs/learning-declared
-# reports/learning-declared ev.forecast=declared (its report step evaluates them here too).
+#   reports/evaluation-declared/run.sh [STEP ...]   steps: reference admm firm admm-mpc compare
+#                                                   (default: all, in that order)
+# Since the TSO stops at a node count (tso.node_limit, the same schedules on any machine) the
+# month is re-run into node-limit/; the folders beside it were made with the 30-s stop.
+# The learned policies come from reports/learning/train_runs.sh 800 runs/learning-bound
+# reports/learning-bound ev.forecast=declared train.mean_bound_coef=1.0 (its report step
+# evaluates them on December).
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
 ./scripts/bootstrap >&2
 # shellcheck disable=SC1091
 source scripts/env.sh
+OUT=reports/evaluation-declared/node-limit
 D=(--days december --set ev.forecast=declared --resume --no-progress)
-./scripts/evaluate --policy oracle,rule:price_following,rule:uncoordinated \
-  --out reports/evaluation-declared/oracle-and-rules "${D[@]}"
-# the shipped policy, trained under ev.forecast: perfect
-./scripts/evaluate --policy policies/la-dppo-ieee33-120ev-seed0.pt \
-  --out reports/evaluation-declared/shipped-perfect-trained "${D[@]}"
-# the model-based baselines: admm over 5 reduced joint EV/demand/PV scenarios, admm-mpc
-# re-planned hourly (hours a day on a 2-core machine)
-./scripts/evaluate --policy admm --out reports/evaluation-declared/admm "${D[@]}"
-# firm FR (the EVs offer what they can hold on their declarations, the TSO re-plans with it):
-# the frequency table's second half
-./scripts/evaluate --policy oracle,rule:price_following,policies/la-dppo-ieee33-120ev-seed0.pt \
-  --out reports/evaluation-declared/firm --set ev.fr_delivery=firm "${D[@]}"
-./scripts/evaluate --policy admm-mpc --out reports/evaluation-declared/admm-mpc "${D[@]}"
-python -m tsodso_experiments.compare --learning reports/learning-declared/december \
-  --evaluations reports/evaluation-declared/oracle-and-rules \
-  reports/evaluation-declared/shipped-perfect-trained reports/evaluation-declared/admm \
-  reports/evaluation-declared/admm-mpc --out reports/evaluation-declared
+SHIPPED=policies/la-dppo-ieee33-120ev-declared-seed0.pt
+PERFECT_TRAINED=policies/la-dppo-ieee33-120ev-seed0.pt
+steps=("$@")
+[ ${#steps[@]} -eq 0 ] && steps=(reference admm firm admm-mpc compare)
+for step in "${steps[@]}"; do
+  case "$step" in
+    reference)  # the oracle, the rules and both shipped policies
+      ./scripts/evaluate --policy "oracle,rule:price_following,rule:uncoordinated,$SHIPPED,$PERFECT_TRAINED" \
+        --out "$OUT/reference" "${D[@]}" ;;
+    admm)  # the paper's benchmark: ADMM over 5 reduced joint EV/demand/PV scenarios
+      ./scripts/evaluate --policy admm --out "$OUT/admm" "${D[@]}" ;;
+    firm)  # firm FR: the hosts offer what their EVs can hold by their declarations, the TSO
+      # re-plans with the offers; the frequency table's second half
+      ./scripts/evaluate --policy "oracle,rule:price_following,$SHIPPED" --out "$OUT/firm" \
+        --set ev.fr_delivery=firm "${D[@]}" ;;
+    admm-mpc)  # the same plan re-planned hourly over the shrinking horizon (hours a day here)
+      ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
+    compare)
+      python -m tsodso_experiments.compare --learning reports/learning-bound/december \
+        --evaluations "$OUT/reference" "$OUT/admm" "$OUT/admm-mpc" --out "$OUT" ;;
+    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare)" >&2; exit 2 ;;
+  esac
+done
