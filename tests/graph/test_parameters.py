@@ -96,3 +96,28 @@ def test_live_parameter_keeps_its_range_and_bad_starts_are_one_clear_error(make_
             make_node("bad_bounds"),
             {"s": (ParameterType.PARAMETER_STRING, "", "text", Bounds(0))},
         )
+
+
+def test_a_hanging_dds_teardown_ends_the_process_with_its_code(tmp_path) -> None:
+    """tsodso_core.ros.exit_if_shutdown_hangs: a node whose teardown never returns (Fast DDS's
+    participant deadlock, simulated by a sleep) still exits, with the code it was leaving with
+    and one warning line; a teardown that returns in time is not cut short."""
+    import subprocess
+    import sys
+
+    script = (
+        "import sys, time\n"
+        "from tsodso_core.ros import exit_if_shutdown_hangs\n"
+        "exit_if_shutdown_hangs('ev_host', 3, grace_s=float(sys.argv[1]))\n"
+        "time.sleep(float(sys.argv[2]))\n"
+        "sys.exit(0)\n"
+    )
+    hung = subprocess.run(
+        [sys.executable, "-c", script, "0.5", "60"], capture_output=True, text=True, timeout=30
+    )
+    assert hung.returncode == 3
+    assert "ev_host: warning: the DDS teardown did not finish in 0.5 s" in hung.stderr
+    quick = subprocess.run(
+        [sys.executable, "-c", script, "30", "0.1"], capture_output=True, text=True, timeout=30
+    )
+    assert quick.returncode == 0 and quick.stderr == ""

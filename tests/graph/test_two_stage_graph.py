@@ -266,7 +266,11 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
     finally:
         if restarted is not None and restarted.poll() is None:
             os.killpg(restarted.pid, signal.SIGINT)
-            restarted.wait(20)
+            try:
+                restarted.wait(20)
+            except subprocess.TimeoutExpired:  # never leave a host running after the test
+                os.killpg(restarted.pid, signal.SIGKILL)
+                restarted.wait(5)
     end = time.monotonic() + 2
     while time.monotonic() < end:
         peer.spin()

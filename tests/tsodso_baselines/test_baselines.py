@@ -26,6 +26,8 @@ pytestmark = pytest.mark.fast
 DAY = dt.date(2016, 12, 3)
 DAY_2 = dt.date(2016, 12, 14)
 FULL = {**OVERRIDES, "n_ticks": 96}  # the oracle's value is a whole day's
+# the shipped policy (trained under declared) and the one trained under perfect beside it
+POLICIES = ("la-dppo-ieee33-120ev-declared-seed0.pt", "la-dppo-ieee33-120ev-seed0.pt")
 
 
 @pytest.fixture(scope="module")
@@ -68,22 +70,29 @@ def test_following_the_oracle_reproduces_its_schedule_and_prices(core_16) -> Non
 
 
 @pytest.mark.full
-def test_the_oracle_bounds_every_method_on_sample_days(core_96) -> None:
-    """On whole December days the perfect-foresight optimum earns at least what the rules, a
-    trained policy and ADMM earn, each executed in the same environment."""
+def test_the_oracle_bounds_every_method_on_sample_days(core_96, provider) -> None:
+    """On whole December days the perfect-foresight optimum earns at least what the rules, the
+    trained policies and ADMM earn, each executed in the same environment (ev.forecast:
+    declared, the default); under ``perfect`` its execution is its program."""
     core = core_96
-    shipped = str(SCENARIO.parents[2] / "policies/la-dppo-ieee33-120ev-seed0.pt")
+    shipped = [str(SCENARIO.parents[2] / f"policies/{f}") for f in POLICIES]
     for day, specs in (
-        (DAY, ["rule:uncoordinated", "rule:price_following", shipped, "admm"]),
-        (DAY_2, ["rule:uncoordinated", "rule:price_following", shipped]),
+        (DAY, ["rule:uncoordinated", "rule:price_following", *shipped, "admm"]),
+        (DAY_2, ["rule:uncoordinated", "rule:price_following", *shipped]),
     ):
         oracle, _ = evaluate_day(core, load_method("oracle", core), day)
         for spec in specs:
             row, _ = evaluate_day(core, load_method(spec, core), day)
             assert row["total_gbp"] <= oracle["total_gbp"] + 1e-6, (day, spec, row["total_gbp"])
+        assert oracle["n_voltage_violations"] == 0
+    # Under perfect the declared departures are the real ones: the oracle meets every target,
+    # and the κ penalty it pays is the program's own choice (R̃ where holding it all would cost
+    # more, or cannot be held), so executed FR revenue less penalty is the program's FR value.
+    scenario = load_scenario(SCENARIO, {**FULL, "ev.forecast": "perfect"})
+    core = TsoDsoEvEnv(scenario, provider=provider, split="test", days=[DAY, DAY_2]).core
+    for day in (DAY, DAY_2):
+        oracle, _ = evaluate_day(core, load_method("oracle", core), day)
         assert oracle["user_satisfaction"] == 1.0 and oracle["n_voltage_violations"] == 0
-        # The κ penalty it pays is the program's own choice (R̃ where holding it all would cost
-        # more, or cannot be held), so executed FR revenue less penalty is the program's FR value.
         core.reset_arrays(day=day)
         plan = solve_centralised(ev_day_of(core), grid_day_of(core))
         executed_fr_gbp = oracle["fr_revenue_gbp"] - oracle["penalty_gbp"]

@@ -53,6 +53,7 @@ from tsodso_core.ros import (
     QOS_STREAM,
     Bounds,
     declare_parameters,
+    exit_if_shutdown_hangs,
 )
 from tsodso_core.runfolder import CsvAppender, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
@@ -621,6 +622,7 @@ def main(args: list[str] | None = None) -> int:
     finally:
         if node is not None:
             node.close()
+            exit_if_shutdown_hangs("dso_node", code)
             node.destroy_node()
         rclpy.try_shutdown()
     return code

@@ -36,7 +36,7 @@ from tsodso_bringup.recorder import (
     request_for,
     split_type,
 )
-from tsodso_core.ros import declare_parameters
+from tsodso_core.ros import declare_parameters, exit_if_shutdown_hangs
 
 DRAIN_QUIET_S = 0.3  # at shutdown: stop taking once nothing arrived for this long ...
 DRAIN_MAX_S = 3.0  # ... or after this long (the launcher's SIGINT grace is 5 s)
@@ -219,6 +219,7 @@ def main(args: list[str] | None = None) -> int:
     finally:
         if node is not None:
             node.close()
+            exit_if_shutdown_hangs("record_node", code)
             node.destroy_node()
         rclpy.try_shutdown()
     return code

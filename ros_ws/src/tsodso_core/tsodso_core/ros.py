@@ -6,7 +6,9 @@ The one module of tsodso_core that imports rclpy; only ``node.py`` files import 
 from __future__ import annotations
 
 import math
+import os
 import sys
+import threading
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from typing import Any
@@ -181,7 +183,35 @@ def spin_node(
         print(f"{program}: error: {exc}", file=sys.stderr, flush=True)
         code = 1
     finally:
+        exit_if_shutdown_hangs(program, code)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+#: how long tearing down a node's DDS participant may take before the process ends without it
+SHUTDOWN_GRACE_S = 15.0
+
+
+def exit_if_shutdown_hangs(program: str, code: int, grace_s: float = SHUTDOWN_GRACE_S) -> None:
+    """End the process with ``code`` if destroying the node does not return in time.
+
+    Fast DDS can deadlock in its participant's teardown (``rmw_destroy_node`` spinning in
+    ``DomainParticipant::set_listener`` while a discovery thread waits on a mutex it holds, the
+    family of eProsima/Fast-DDS#6193): seen once here, a restarted EV host then spun at 75 % of
+    a core for an hour, deaf to SIGINT and SIGTERM. Everything a node writes is flushed before
+    it is destroyed, so nothing is lost by leaving without the teardown."""
+
+    def leave() -> None:
+        print(
+            f"{program}: warning: the DDS teardown did not finish in {grace_s:g} s; "
+            "leaving without it",
+            file=sys.stderr,
+            flush=True,
+        )
+        os._exit(code)
+
+    timer = threading.Timer(grace_s, leave)
+    timer.daemon = True
+    timer.start()
