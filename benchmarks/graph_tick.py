@@ -187,13 +187,7 @@ def security_ms(n_ev: int, n_hosts: int, n_bus: int, repeats: int = 200) -> dict
     """Median ms of the signing work on one tick's critical path (see the module docstring)."""
 
     from dso_node.dispatch_gate import DispatchGate
-    from tsodso_core.signed import (
-        DISPATCH,
-        GRID_STATE,
-        envelope_of,
-        grid_state_digest,
-        seal,
-    )
+    from tsodso_core.signed import DISPATCH, GRID_STATE, seal, verify
     from tsodso_core.signing import Signer, Verifier, init_keystore, new_run_id
     from tsodso_msgs.msg import EvDispatch, GridState
 
@@ -235,8 +229,7 @@ def security_ms(n_ev: int, n_hosts: int, n_bus: int, repeats: int = 200) -> dict
     check_all = timed(lambda: causes.extend(gate.check_message(m, run, 5) for m in msgs))
     assert set(causes) == {""}, set(causes)
     seal_state = timed(lambda: seal(state, keys["dso_node"], GRID_STATE, run, 5))
-    env = envelope_of(state, GRID_STATE, 5, "dso_node")
-    check_state = timed(lambda: verifier.check(env, grid_state_digest(state), run))
+    check_state = timed(lambda: verify(verifier, state, GRID_STATE, 5, "dso_node", run))
     parts = {
         "host_sign_ms": sign,
         "dso_check_last_host_ms": check_one,

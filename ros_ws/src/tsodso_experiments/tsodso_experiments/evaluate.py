@@ -494,7 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace, provider: DayAheadProvider | None = None) -> dict[str, Any]:
     """Every method on every day; the files written; the summary returned."""
-    split = getattr(args, "split", "test")
+    split = args.split
     days = parse_eval_days(args.days, split)
     scenario = load_scenario(args.scenario, dict(parse_override(s) for s in args.set))
     env = TsoDsoEvEnv(scenario, provider=provider, split=split, days=days)
