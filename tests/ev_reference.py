@@ -37,6 +37,7 @@ def map_actions_reference(
         a_fr = min(max(a_fr, 0.0), 1.0)
         a_p = min(max(a_p, -1.0), 1.0)
         a_q = min(max(a_q, -1.0), 1.0)
+        out["rs"][i] = float(fr_scheduled_kw[i])  # due even while away (κ applies)
         if not connected[i]:
             continue
         pmax, smax = float(limits.p_max_kw[i]), float(limits.s_max_kva[i])

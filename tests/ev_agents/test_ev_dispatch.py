@@ -152,9 +152,11 @@ def test_mapping_matches_paper_formulas():
     assert hi.q_kvar[0] == edge.q_kvar[0]
     lo = _map1([-5.0, 0.0, 0.0], r_sched=2.0)
     assert lo.fr_kw[0] == 0.0
-    # Disconnected: nothing, and no scheduled reserve is counted.
+    # Disconnected: nothing held, but the scheduled reserve stays due (κ on all of it).
     d = _map1([1.0, 1.0, 1.0], r_sched=2.0, connected=False)
-    assert d.p_kw[0] == d.q_kvar[0] == d.fr_kw[0] == d.fr_scheduled_kw[0] == 0.0
+    assert d.p_kw[0] == d.q_kvar[0] == d.fr_kw[0] == 0.0 and d.fr_scheduled_kw[0] == 2.0
+    rw = reward(d, 0.1, 0.01, 0.05, 0.07, 0.25)
+    assert rw.total_gbp[0] == pytest.approx(-0.07 * 2.0 * 0.25)
 
 
 def test_must_charge_guarantee():

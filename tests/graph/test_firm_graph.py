@@ -77,10 +77,10 @@ def test_the_tso_replans_with_the_hosts_offers_and_the_hosts_hold_it(
     col = {a: j for j, a in enumerate(agents)}
     want = np.array([r_final[t, col[a]] for t, a in zip(ev["tick"], ev["ev_id"], strict=True)])
     on = ev["connected"].to_numpy() == 1
-    # R̃' as used: 0 for an EV that is not there (under declared, one the TSO scheduled as
-    # declared can be away; the frequency report counts what it does not deliver)
-    want = np.where(on, want, 0.0)
+    # R̃' stays due while an EV is away (under declared, one the TSO scheduled as declared can
+    # be away): it holds nothing, so κ applies and the frequency report counts the shortfall
     np.testing.assert_allclose(ev["fr_scheduled_kw"], want, atol=1e-9)
     held = ev["fr_kw"].to_numpy()
+    assert (held[~on] == 0).all()
     assert (held[on] >= want[on] - SLACK_KW - 1e-6).all() and (held <= want + 1e-6).all()
     assert want[on].sum() > 0  # the EVs carried reserve in the window

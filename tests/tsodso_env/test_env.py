@@ -161,7 +161,14 @@ def test_step_is_consistent_with_its_inputs(scenario: dict, provider: DayAheadPr
         ) * TICK_H
         np.testing.assert_allclose(rew, expect, rtol=0, atol=1e-12)
         away = ~d["connected"]
-        assert np.all(rew[away] == 0) and np.all(d["p_kw"][away] == 0)
+        # an EV away holds nothing and pays κ on the R̃ scheduled for it (its declared session)
+        assert np.all(d["p_kw"][away] == 0) and np.all(d["fr_kw"][away] == 0)
+        np.testing.assert_array_equal(
+            d["fr_scheduled_kw"], np.asarray(sched.fr_scheduled_kw[t], dtype=float)
+        )
+        np.testing.assert_allclose(
+            rew[away], -0.07 * d["fr_scheduled_kw"][away] * TICK_H, rtol=0, atol=1e-15
+        )
         # The next observation carries the prices just settled and the advanced energy.
         np.testing.assert_array_equal(obs[:, COL["lmp_p_gbp_per_kwh"]], lp)
         np.testing.assert_array_equal(obs[:, COL["lmp_q_gbp_per_kvarh"]], lq)

@@ -14,8 +14,10 @@ Action mapping (eq. action), per connected EV with energy E at the start of the 
    EV can raise its output by R, i.e. lower P to P − R. The EV must keep that headroom, so
    P ≥ R + P_floor — this is the paper's P ∈ [R − P̄, P̄] whenever the battery holds more than one
    tick of full discharge above E̲, and is tighter (energy-backed) near E̲. The energy a call would
-   use (seconds to minutes of delivery after a rare event) is not reserved. R̃ of a disconnected EV
-   is treated as 0 (eq. ev pfr_limit_2 allows no reserve without A_{i,t} = 1).
+   use (seconds to minutes of delivery after a rare event) is not reserved. A disconnected EV
+   holds no reserve (eq. ev pfr_limit_2 allows none without A_{i,t} = 1), but the R̃ the TSO
+   scheduled for it stays due: under ``ev.forecast: declared`` the TSO schedules R̃ on the
+   declared session, and an EV that is not there pays κ·R̃ (eq. reward dso's shortfall term).
 4. Active power: a_p ≥ 0 → P_raw = a_p·P̄ (charging); a_p < 0 → P_raw = a_p·(P̄ − R)
    (discharging), so a_p = −1, 0, +1 give R − P̄, 0, P̄: the paper's interval [R − P̄, P̄] with 0
    ↔ idle; P_raw is clipped to that interval (matters only when R > P̄).
@@ -62,7 +64,7 @@ class Dispatch:
     p_discharge_kw: np.ndarray  # P^d <= 0
     q_kvar: np.ndarray  # > 0 injected into the grid
     fr_kw: np.ndarray  # R, upward FR reserve held
-    fr_scheduled_kw: np.ndarray  # R̃ as used (0 for disconnected EVs)
+    fr_scheduled_kw: np.ndarray  # R̃ as scheduled (due also while the EV is away: κ applies)
     p_must_kw: np.ndarray  # must-charge power [P_dep]^+ of the departure guarantee (0 if none)
     connected: np.ndarray  # bool
 
@@ -196,7 +198,7 @@ def map_actions(
         p_discharge_kw=np.minimum(p, 0.0),
         q_kvar=q,
         fr_kw=r,
-        fr_scheduled_kw=r_used,
+        fr_scheduled_kw=r_sched.copy(),
         p_must_kw=np.where(conn, np.maximum(p_dep, 0.0), 0.0),
         connected=conn,
     )

@@ -196,9 +196,10 @@ class EvBlock:
         self.constraints = cons
         lfr = ev.fr_price_gbp_per_kw_h[window, None]
         kappa = ev.kappa_gbp_per_kw_h
-        #: Σ (λFR·R − κ(R̃ − R))·Δt, GBP over EVs and ticks (eq. reward dso, its FR part)
+        #: Σ (λFR·R − κ(R̃ − R))·Δt, GBP over EVs and ticks (eq. reward dso, its FR part); R̃
+        #: scheduled while an EV is away is due too (``ev_agents.dispatch``), a constant here
         self.fr_value_gbp = dt * cp.sum(cp.multiply(lfr + kappa, self.r)) - dt * kappa * float(
-            r_sched.sum()
+            ev.fr_scheduled_kw[window].sum()
         )
         #: what the EVs maximise: the FR value less a tiny price on throughput, so that a net P
         #: is never split into simultaneous charge and discharge (which wastes energy, costs
