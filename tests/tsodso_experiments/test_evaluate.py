@@ -94,6 +94,10 @@ def test_every_method_kind_on_one_day(tmp_path: Path, provider: DayAheadProvider
     # Uncoordinated charging offers no FR and pays the whole penalty on the scheduled reserve.
     assert float(by["rule:uncoordinated"]["fr_revenue_gbp"]) == 0.0
     assert float(by["rule:uncoordinated"]["penalty_gbp"]) > 0.0
+    # What EVs away owe on their R̃ is part of the penalty and the same whatever the method does.
+    away = {float(r["penalty_away_gbp"]) for r in rows}
+    assert len({round(a, 9) for a in away}) == 1
+    assert all(0.0 <= float(r["penalty_away_gbp"]) <= float(r["penalty_gbp"]) + 1e-9 for r in rows)
     # Per period: the nadir after the largest infeed loss with FR as scheduled and as delivered.
     with (out / "frequency.csv").open() as fh:
         freq = list(csv.DictReader(fh))

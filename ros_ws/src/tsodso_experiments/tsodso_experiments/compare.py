@@ -123,6 +123,12 @@ def summarise(methods: dict[str, dict[str, Any]], days: list[str]) -> dict[str, 
             "plan_messages_per_day": float(
                 np.mean([r.get("plan_messages", 0.0) for r in all_rows])
             ),
+            # None where a folder predates the column (an evaluation before 2026-12-23)
+            "cumulative_penalty_away_gbp": (
+                float(sum(r["penalty_away_gbp"] for r in all_rows)) / n_seeds
+                if all("penalty_away_gbp" in r for r in all_rows)
+                else None
+            ),
         }
     return out
 

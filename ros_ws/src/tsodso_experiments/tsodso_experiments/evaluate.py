@@ -109,6 +109,9 @@ COLUMNS = (
     "n_departures_short",
     "energy_short_kwh",
     "travel_unserved_kwh",
+    # the part of penalty_gbp owed by EVs not plugged in when their R̃ fell due (the TSO
+    # scheduled it on their declared session): no real-time decision can avoid it
+    "penalty_away_gbp",
 )
 FREQ_COLUMNS = (
     "method",
@@ -329,7 +332,7 @@ def evaluate_day(
     obs, _ = core.reset_arrays(day=day)
     method.begin_day(core)
     sums = dict.fromkeys(PARTS, 0.0)
-    total, n_viol, decide_ms, fr_kw = 0.0, 0, [], []
+    total, n_viol, decide_ms, fr_kw, away_gbp = 0.0, 0, [], [], 0.0
     done, info = False, {}
     while not done:
         t0 = time.perf_counter()
@@ -341,6 +344,7 @@ def evaluate_day(
             sums[k] += float(np.sum(info["reward"][k]))
         n_viol += int(info["grid"]["n_voltage_violations"])
         fr_kw.append(np.asarray(info["dispatch"]["fr_kw"], dtype=float))
+        away_gbp += float(np.sum(info["reward"]["penalty_gbp"][~info["dispatch"]["connected"]]))
     end = info["end_of_day"]
     freq = day_frequency(core, day, fr_kw)
     for r in freq:
@@ -367,6 +371,7 @@ def evaluate_day(
         "n_departures_short": int(end["n_departures_short"]),
         "energy_short_kwh": float(end["energy_short_kwh"]),
         "travel_unserved_kwh": float(end["travel_unserved_kwh"]),
+        "penalty_away_gbp": away_gbp,
     }
     return row, freq
 
@@ -436,6 +441,7 @@ def summarise(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "n_periods_nadir_below_limit_delivered": int(
                 sum(r.get("n_periods_nadir_below_limit_delivered", 0) for r in mine)
             ),
+            "cumulative_penalty_away_gbp": float(sum(r["penalty_away_gbp"] for r in mine)),
         }
     return out
 
