@@ -276,14 +276,20 @@ def test_report_keeps_each_runs_small_files(tmp_path: Path) -> None:
 
 
 # ----------------------------------------------------------------------------- compare
-def _eval_folder(folder: Path, method: str, totals: list[float]) -> None:
-    """An evaluation.csv as scripts/evaluate writes it, with the given daily totals."""
+def _eval_folder(
+    folder: Path, method: str, totals: list[float], away: list[float] | None = None
+) -> None:
+    """An evaluation.csv as scripts/evaluate writes it, with the given daily totals (and
+    penalties of EVs away; None: a csv from before that column)."""
     folder.mkdir(parents=True)
+    cols = [c for c in COLUMNS if away is not None or c != "penalty_away_gbp"]
     with (folder / "evaluation.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, COLUMNS)
+        w = csv.DictWriter(fh, cols)
         w.writeheader()
         for k, total in enumerate(totals):
-            row = dict.fromkeys(COLUMNS, 0.0)
+            row = dict.fromkeys(cols, 0.0)
+            if away is not None:
+                row.update(penalty_gbp=away[k], penalty_away_gbp=away[k])
             row.update(method=method, day=f"2016-12-{k + 1:02d}", total_gbp=total)
             row.update(user_satisfaction=1.0, plan_converged=True)
             w.writerow(row)
@@ -307,6 +313,34 @@ def test_compare_averages_seeds_and_keeps_the_common_days(tmp_path: Path) -> Non
     assert doc["ratios"]["la-dppo_over_admm"] == pytest.approx(34.0 / 10.0)
     assert (out / "cumulative_revenue.png").stat().st_size > 1000
     assert compare.main(["--evaluations", str(tmp_path / "none"), "--out", str(out)]) == 2
+
+
+def test_compare_charges_older_rows_the_penalty_of_evs_away(tmp_path: Path) -> None:
+    from tsodso_experiments import compare
+
+    learning = tmp_path / "learning"
+    _eval_folder(learning / "la-dppo-seed0", "a.pt", [10.0, 20.0])  # before the column
+    _eval_folder(tmp_path / "ref", "oracle", [9.0, 15.0], away=[2.0, 3.0])
+    out = tmp_path / "cmp"
+    argv = ["--learning", str(learning), "--evaluations", str(tmp_path / "ref"), "--out", str(out)]
+    assert compare.main([*argv, "--away-from", str(tmp_path / "ref")]) == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["rows_charged_away_penalty"] == 2
+    la, oracle = doc["methods"]["la-dppo"], doc["methods"]["oracle"]
+    assert la["cumulative_total_gbp"] == pytest.approx(30.0 - 5.0)
+    assert la["cumulative_penalty_gbp"] == la["cumulative_penalty_away_gbp"] == pytest.approx(5.0)
+    assert oracle["cumulative_total_gbp"] == pytest.approx(24.0)  # it had the column: unchanged
+    # Without --away-from the older rows stay as they were and say they lack the column.
+    assert compare.main(argv) == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["methods"]["la-dppo"]["cumulative_penalty_away_gbp"] is None
+    # A folder whose methods disagree on it (firm FR beside priced) is refused.
+    _eval_folder(tmp_path / "mixed", "oracle", [1.0, 1.0], away=[2.0, 9.0])
+    with (tmp_path / "mixed" / "evaluation.csv").open("a", newline="") as fh:
+        row = dict.fromkeys(COLUMNS, 0.0)
+        row.update(method="x", day="2016-12-02", penalty_away_gbp=1.0, plan_converged=True)
+        csv.DictWriter(fh, COLUMNS).writerow(row)
+    assert compare.main([*argv, "--away-from", str(tmp_path / "mixed")]) == 2
 
 
 def test_day_figures_per_station_group(tmp_path: Path, provider, monkeypatch) -> None:

@@ -87,6 +87,47 @@ def collect(learning: Path | None, evaluations: Sequence[Path]) -> dict[str, dic
     return methods
 
 
+def away_penalties(folder: Path) -> dict[str, float]:
+    """{day: penalty_away_gbp} of an evaluation folder whose methods all agree on it (it
+    depends on the TSO's schedule and on who was away, not on the method)."""
+    out: dict[str, float] = {}
+    for r in read_rows(folder):
+        if "penalty_away_gbp" not in r:
+            raise ValueError(f"{folder}/evaluation.csv has no penalty_away_gbp: re-run it")
+        a = r["penalty_away_gbp"]
+        if r["day"] in out and abs(out[r["day"]] - a) > 1e-6 * max(1.0, abs(a)):
+            raise ValueError(
+                f"{folder}: the methods disagree on {r['day']}'s penalty of EVs away "
+                f"({out[r['day']]} vs {a}); is one of them firm FR? Give a priced-FR folder"
+            )
+        out.setdefault(r["day"], a)
+    return out
+
+
+def add_away_penalty(methods: dict[str, dict[str, Any]], away: dict[str, float]) -> int:
+    """Charge rows that predate the κ on EVs away (978a240) with it: total −= a, penalty += a.
+
+    Exact for priced FR: that rule changed only the reward of EVs not plugged in, never a
+    dispatch, an observation or an action, so the rest of the row is what it would be now.
+    Returns the number of rows changed; a day missing from ``away`` raises."""
+    n = 0
+    for m in methods.values():
+        for rows in m["seeds"].values():
+            for d, r in rows.items():
+                if "penalty_away_gbp" in r:
+                    continue
+                if d not in away:
+                    raise ValueError(f"no penalty of EVs away for {d}: evaluate that day too")
+                a = away[d]
+                r.update(
+                    total_gbp=r["total_gbp"] - a,
+                    penalty_gbp=r["penalty_gbp"] + a,
+                    penalty_away_gbp=a,
+                )
+                n += 1
+    return n
+
+
 def common_days(methods: dict[str, dict[str, Any]]) -> list[str]:
     """The days every method (every seed of it) has, in order."""
     sets = [set(d) for m in methods.values() for d in m["seeds"].values()]
@@ -183,11 +224,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tsodso_experiments.compare", description=__doc__)
     p.add_argument("--learning", type=Path, help="folder of <algo>-seed<k> evaluation folders")
     p.add_argument("--evaluations", type=Path, nargs="*", default=[], help="evaluation folders")
+    p.add_argument(
+        "--away-from",
+        type=Path,
+        help="a priced-FR evaluation folder with penalty_away_gbp: rows made before EVs away "
+        "paid κ on their R̃ (978a240) are charged it from there (add_away_penalty)",
+    )
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)
     try:
         methods = collect(args.learning, args.evaluations)
-    except FileNotFoundError as exc:
+        n_added = add_away_penalty(methods, away_penalties(args.away_from)) if args.away_from else 0
+    except (FileNotFoundError, ValueError) as exc:
         print(f"compare: {exc}", file=sys.stderr)
         return 2
     days = common_days(methods)
@@ -207,6 +255,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "command": "python -m tsodso_experiments.compare "
         + " ".join(sys.argv[1:] if argv is None else argv),
         "days": days,
+        "rows_charged_away_penalty": n_added,
         "methods": summary,
         "ratios": ratios(summary),
         "paper_ratios": PAPER_RATIOS,
