@@ -30,16 +30,18 @@ N_TICKS = 48  # room for a restarted host to rejoin on a slow, loaded machine
 
 
 def _policies(folder: Path) -> tuple[Path, Path]:
-    """A valid checkpoint (randomly initialised, the live layout) and one of the wrong layout."""
+    """A valid checkpoint (randomly initialised, the live layout) and one whose layout asks for
+    a feature no host can build: the realised departure, which a host cannot know."""
     from ev_agents.checkpoint import save_policy
     from ev_agents.network import ActorCritic
     from ev_agents.observation import PAPER_OBS_LAYOUT
 
     folder.mkdir()
-    good, bad = folder / "random_init.pt", folder / "paper_layout.pt"
+    good, bad = folder / "random_init.pt", folder / "future_layout.pt"
     meta = {"scenario": "test", "training_command": "none: random initialisation (test)"}
     save_policy(good, ActorCritic(seed=3), meta)
-    save_policy(bad, ActorCritic(obs_layout=PAPER_OBS_LAYOUT, seed=3), meta)
+    future = (*PAPER_OBS_LAYOUT, "realised_departure_h")
+    save_policy(bad, ActorCritic(obs_layout=future, seed=3), meta)
     return good, bad
 
 
@@ -208,7 +210,7 @@ def test_two_stage_day_with_policy_swaps_and_a_host_restart(
             SetParameters.Request(parameters=[param]),
         )
         assert not result.results[0].successful and "signature" in result.results[0].reason
-        # Signed, but refused: outside the policy directory, another observation layout.
+        # Signed, but refused: outside the policy directory, a feature no host can build.
         for path, why in ((outside, "outside the policy directory"), (bad, "layout")):
             reply = peer.call(
                 LoadPolicy, "/ev_host_home/load_policy", _signed(keys, "ev_host_home", str(path))

@@ -56,6 +56,17 @@ def make_env(scenario: dict, provider: DayAheadProvider, **kw) -> TsoDsoEvEnv:
 def test_parallel_api(scenario: dict, provider: DayAheadProvider) -> None:
     env = make_env(scenario, provider)
     parallel_api_test(env, num_cycles=N_TICKS + 2)
+
+
+def test_parallel_api_with_the_day_ahead_extras(scenario: dict, provider: DayAheadProvider) -> None:
+    """ev.observation: window adds time, λT and the window summaries, inside their bounds."""
+    from ev_agents.observation import OBSERVATIONS
+
+    env = make_env({**scenario, "ev": {**scenario["ev"], "observation": "window"}}, provider)
+    assert env.core.obs_layout == OBSERVATIONS["window"]
+    parallel_api_test(env, num_cycles=N_TICKS + 2)
+    with pytest.raises(EnvConfigError, match=r"ev\.observation 'all' is unknown"):
+        make_env({**scenario, "ev": {**scenario["ev"], "observation": "all"}}, provider)
     assert env.agents == []  # all done after the day's last tick
     assert env.core.tick == N_TICKS
 
@@ -278,20 +289,29 @@ def test_unwritable_cache_keeps_the_schedule(scenario: dict, tmp_path: Path, cap
 
 
 @pytest.mark.parametrize(
-    ("fr_delivery", "forecast"),
-    [("priced", "perfect"), ("firm", "perfect"), ("priced", "declared"), ("firm", "declared")],
+    ("fr_delivery", "forecast", "observation"),
+    [
+        ("priced", "perfect", "base"),
+        ("firm", "perfect", "base"),
+        ("priced", "declared", "base"),
+        ("firm", "declared", "base"),
+        ("priced", "declared", "window"),
+    ],
 )
 def test_live_host_matches_the_environment(
-    scenario: dict, provider: DayAheadProvider, fr_delivery: str, forecast: str
+    scenario: dict, provider: DayAheadProvider, fr_delivery: str, forecast: str, observation: str
 ) -> None:
     """The EV host node's core sees, does and earns exactly what the environment does, so a
     policy trained offline behaves the same in the live graph; with firm FR both hold R̂. Under
     ev.forecast: declared (home EVs leaving inside the window) the host holds only its EVs'
-    declarations and the realised day, as the environment does."""
+    declarations and the realised day, as the environment does. With the day-ahead extras
+    (``window``) the host builds them from its schedule and its EVs' declarations alone."""
     from ev_agents.host import EvHost, HostSchedule
     from ev_agents.network import ActorCritic
+    from ev_agents.observation import layout_of
 
     ev = {**scenario["ev"], "n_ev": N_EV, "fr_delivery": fr_delivery, "forecast": forecast}
+    ev["observation"] = observation
     if forecast == "declared":
         ev["fleet"] = EARLY_HOME
     env = make_env({**scenario, "ev": ev}, provider)
@@ -304,10 +324,11 @@ def test_live_host_matches_the_environment(
         HostSchedule(core.schedule.fr_price_gbp_per_kw_h, core.schedule.fr_scheduled_kw)
     )
     assert (host.fleet_day.firm is None) == (fr_delivery == "priced")
-    host.start(float(core.schedule.substation_price_gbp_per_kwh[0]))
-    policy = ActorCritic(seed=11)
+    host.start(core.schedule.substation_price_gbp_per_kwh)
+    policy = ActorCritic(layout_of(observation), seed=11)
+    assert core.obs_layout == policy.obs_layout
     for t in range(N_TICKS):
-        np.testing.assert_allclose(host.observations(), obs, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(host.observations(policy.obs_layout), obs, rtol=0, atol=1e-12)
         d = host.act(policy)
         obs, rewards, _, info = core.step_arrays(policy.act(obs, deterministic=True))
         np.testing.assert_allclose(d.p_kw, info["dispatch"]["p_kw"], rtol=0, atol=1e-12)
@@ -347,7 +368,7 @@ def test_firm_hosts_with_the_fleet_split_hold_what_the_environment_holds(
     for h, c in zip(hosts, cols, strict=True):
         sched = core.schedule
         h.set_schedule(HostSchedule(sched.fr_price_gbp_per_kw_h, sched.fr_scheduled_kw[:, c]))
-        h.start(float(sched.substation_price_gbp_per_kwh[0]))
+        h.start(sched.substation_price_gbp_per_kwh)
         np.testing.assert_allclose(
             h.fleet_day.firm.reserve_kw, core.fleet_day.firm.reserve_kw[:, c], rtol=0, atol=1e-5
         )

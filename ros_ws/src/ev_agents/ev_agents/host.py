@@ -22,7 +22,7 @@ import numpy as np
 from dso_node.day import DsoDay, substation_prices
 from ev_agents.checkpoint import PolicyFileError, load_any_policy, policy_sha256
 from ev_agents.dispatch import TARGET_TOL_KWH, Dispatch, FleetDay, RewardBreakdown, reward
-from ev_agents.observation import OBS_LAYOUT, observe
+from ev_agents.observation import OBS_BOUNDS, OBS_LAYOUT, OBSERVATIONS, observe
 from ev_agents.rules import make_rule_policy
 from tsodso_core.clock import TICK_H, tick_time
 from tsodso_core.fleet import fleet_from_scenario
@@ -144,9 +144,15 @@ def load_checked_policy(
     if not path.is_file():
         raise PolicyRefusedError(f"{path} does not exist: give a checkpoint file in {root}")
     try:
-        policy = load_any_policy(path, expected_obs_layout=OBS_LAYOUT, agent_ids=agent_ids)
+        policy = load_any_policy(path, agent_ids=agent_ids)
     except PolicyFileError as exc:
         raise PolicyRefusedError(str(exc)) from None
+    unknown = [k for k in policy.obs_layout if k not in OBS_BOUNDS]
+    if unknown:
+        raise PolicyRefusedError(
+            f"{path} observes {unknown}, which this host cannot build: use a policy of one of "
+            f"the layouts of ev_agents.observation.OBSERVATIONS ({list(OBSERVATIONS)})"
+        )
     return policy, policy_sha256(path)
 
 
@@ -191,6 +197,7 @@ class EvHost:
         self._dso = DsoDay(scenario)
         self._bus_index = np.array([self._dso.feeder.bus_index(int(b)) for b in self.bus])
         self._lmp_p = self._lmp_q = np.zeros(len(self.idx))
+        self._lmp_t: np.ndarray | None = None  # the day-ahead λ^T per tick (start)
         self.pending: Dispatch | None = None
 
     @property
@@ -215,11 +222,16 @@ class EvHost:
     def tick(self) -> int:
         return self.fleet_day.tick
 
-    def start(self, substation_price_gbp_per_kwh: float | None) -> None:
-        """Observe tick 0 from a base solve without EVs (as the environment does)."""
-        if substation_price_gbp_per_kwh is None:
-            substation_price_gbp_per_kwh = float(substation_prices(self.scenario, 1)[0])
-        base = self._dso.solve_tick(0, substation_price_gbp_per_kwh)
+    def start(self, day_prices_gbp_per_kwh: np.ndarray | None) -> None:
+        """Observe tick 0 from a base solve without EVs (as the environment does).
+
+        ``day_prices_gbp_per_kwh``: the day-ahead λ^T per tick (the TSO's LMP at the feeder's
+        substation; None: the scenario's ``dso.substation_price``), which observations with
+        the day-ahead extras show."""
+        if day_prices_gbp_per_kwh is None:
+            day_prices_gbp_per_kwh = substation_prices(self.scenario, self.n_ticks)
+        self._lmp_t = np.asarray(day_prices_gbp_per_kwh, dtype=float)
+        base = self._dso.solve_tick(0, float(self._lmp_t[0]))
         self.observe_grid(base.p_lmp_gbp_per_kwh, base.q_lmp_gbp_per_kvarh)
 
     def observe_grid(self, p_lmp_by_bus: Sequence[float], q_lmp_by_bus: Sequence[float]) -> None:
@@ -227,8 +239,8 @@ class EvHost:
         self._lmp_p = np.asarray(p_lmp_by_bus, dtype=float)[self._bus_index]
         self._lmp_q = np.asarray(q_lmp_by_bus, dtype=float)[self._bus_index]
 
-    def observations(self) -> np.ndarray:
-        """o_t of every EV (observation.OBS_LAYOUT), shape (n, obs_dim)."""
+    def observations(self, layout: Sequence[str] = OBS_LAYOUT) -> np.ndarray:
+        """o_t of every EV in ``layout`` (a policy's ``obs_layout``), shape (n, len(layout))."""
         return observe(
             self.fleet_day,
             self.schedule.fr_price_gbp_per_kw_h,
@@ -236,11 +248,14 @@ class EvHost:
             self._lmp_p,
             self._lmp_q,
             self.n_ticks,
+            layout,
+            self._lmp_t,
         )
 
     def act(self, policy: Any, generator: Any = None) -> Dispatch:
         """Map the live policy's actions for the current tick; kept until :meth:`settle`."""
-        actions = policy.act(self.observations(), deterministic=True, generator=generator)
+        obs = self.observations(policy.obs_layout)
+        actions = policy.act(obs, deterministic=True, generator=generator)
         self.pending = self.fleet_day.dispatch(actions, self.schedule.fr_scheduled_kw[self.tick])
         return self.pending
 

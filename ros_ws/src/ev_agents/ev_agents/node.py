@@ -300,7 +300,7 @@ class EvHostNode(Node):
         if self.signer is not None and self.run_id is None:
             self.waiting_prices = (prices,)
             return
-        self.host.start(None if prices is None else float(prices[0]))
+        self.host.start(prices)
         self._day_prices = prices
         self._prime(self.policy)
         if self.pub is None:

@@ -7,6 +7,17 @@ documented extras that the action mapping makes decisive but the paper's observa
 ``energy_needed_kwh`` = [target − E]^+ (the departure guarantee overrides a_p as this nears the
 full-power charging time). ``PAPER_OBS_LAYOUT`` is the paper's five features alone.
 
+Day-ahead extras (``ev.observation``, :data:`OBSERVATIONS`; issue 21's ablation): all known in
+real time from the day-ahead schedule and the EV's own declaration, none from the future:
+
+* ``time_of_day_sin``/``_cos``: the tick's phase in the day, 2π·t/96;
+* ``lmp_t_gbp_per_kwh``: λ^T, the TSO's day-ahead LMP at the feeder's substation, this tick;
+* ``window_*`` and ``hours_to_*``: λ^T and λFR over the EV's declared remaining plugged-in
+  window, ticks t … t + k − 1 with k = ticks to its pending deadline (the declared departure;
+  for a home EV the end of the day), cut at the day's horizon: mean, min and max of λ^T and the
+  hours from now to its min (the cheapest energy), mean and max of λFR and the hours to its
+  max. 0 for an EV not plugged in, or with no deadline pending (then the window is this tick).
+
 Timing (docs/architecture.md, "Model notes"): at tick t, λP and λQ at the EV's bus are those
 *settled at tick t − 1* (tick 0: a base solve without EVs); λFR and R̃ are the day-ahead values
 of tick t (R̃ shown as 0 while the EV is away); E, connected, hours to departure and energy
@@ -34,6 +45,24 @@ OBS_LAYOUT: tuple[str, ...] = (
     "energy_needed_kwh",  # [target − E]^+ for the pending departure, 0 if none
 )
 PAPER_OBS_LAYOUT: tuple[str, ...] = OBS_LAYOUT[:5]
+TIME_FEATURES: tuple[str, ...] = ("time_of_day_sin", "time_of_day_cos")
+WINDOW_FEATURES: tuple[str, ...] = (
+    "window_lmp_t_mean_gbp_per_kwh",
+    "window_lmp_t_min_gbp_per_kwh",
+    "window_lmp_t_max_gbp_per_kwh",
+    "hours_to_lmp_t_min",
+    "window_fr_price_mean_gbp_per_kw_h",
+    "window_fr_price_max_gbp_per_kw_h",
+    "hours_to_fr_price_max",
+)
+#: ``ev.observation`` → layout: the ablation's steps, each adding to the one before
+OBSERVATIONS: dict[str, tuple[str, ...]] = {
+    "paper": PAPER_OBS_LAYOUT,
+    "base": OBS_LAYOUT,
+    "time": OBS_LAYOUT + TIME_FEATURES,
+    "price": OBS_LAYOUT + TIME_FEATURES + ("lmp_t_gbp_per_kwh",),
+    "window": OBS_LAYOUT + TIME_FEATURES + ("lmp_t_gbp_per_kwh",) + WINDOW_FEATURES,
+}
 ACTION_LAYOUT: tuple[str, ...] = ("a_fr", "a_p", "a_q")
 
 OBS_BOUNDS: dict[str, tuple[float, float]] = {
@@ -45,7 +74,76 @@ OBS_BOUNDS: dict[str, tuple[float, float]] = {
     "connected": (0.0, 1.0),
     "hours_to_departure": (0.0, TICKS_PER_DAY * TICK_H),
     "energy_needed_kwh": (0.0, np.inf),
+    "time_of_day_sin": (-1.0, 1.0),
+    "time_of_day_cos": (-1.0, 1.0),
+    "lmp_t_gbp_per_kwh": (-np.inf, np.inf),
+    "window_lmp_t_mean_gbp_per_kwh": (-np.inf, np.inf),
+    "window_lmp_t_min_gbp_per_kwh": (-np.inf, np.inf),
+    "window_lmp_t_max_gbp_per_kwh": (-np.inf, np.inf),
+    "hours_to_lmp_t_min": (0.0, TICKS_PER_DAY * TICK_H),
+    "window_fr_price_mean_gbp_per_kw_h": (-np.inf, np.inf),
+    "window_fr_price_max_gbp_per_kw_h": (-np.inf, np.inf),
+    "hours_to_fr_price_max": (0.0, TICKS_PER_DAY * TICK_H),
 }
+DAY_AHEAD_FEATURES = frozenset((*TIME_FEATURES, "lmp_t_gbp_per_kwh", *WINDOW_FEATURES))
+
+
+def layout_of(name: str) -> tuple[str, ...]:
+    """The layout of an ``ev.observation`` name; one clear error for another name."""
+    if name not in OBSERVATIONS:
+        raise ValueError(f"ev.observation {name!r} is unknown: use one of {list(OBSERVATIONS)}")
+    return OBSERVATIONS[name]
+
+
+def scenario_layout(scenario: Mapping[str, Any]) -> tuple[str, ...]:
+    """The layout a policy trained on ``scenario`` observes (its ``ev.observation``)."""
+    return layout_of(str((scenario.get("ev") or {}).get("observation", "base")))
+
+
+def day_ahead_features(
+    tick: int,
+    n_ticks: int,
+    ticks_to_deadline: np.ndarray,
+    connected: np.ndarray,
+    lmp_t_gbp_per_kwh: np.ndarray,
+    fr_price_gbp_per_kw_h: np.ndarray,
+) -> dict[str, np.ndarray | float]:
+    """The day-ahead extras of tick ``tick`` (module docstring), per EV (n,) or scalar.
+
+    ``ticks_to_deadline`` (n,): plugged-in ticks to the pending (declared) deadline, inf if
+    none; the prices are the day-ahead λ^T and λFR per tick (≥ n_ticks). Vectorised: a (n, W)
+    matrix of the window's prices with W the longest window.
+    """
+    phase = 2.0 * np.pi * tick / TICKS_PER_DAY
+    out: dict[str, np.ndarray | float] = {
+        "time_of_day_sin": float(np.sin(phase)),
+        "time_of_day_cos": float(np.cos(phase)),
+    }
+    n = connected.shape[0]
+    if tick >= n_ticks:  # the terminal observation: nothing lies ahead
+        out["lmp_t_gbp_per_kwh"] = 0.0
+        out.update({k: np.zeros(n) for k in WINDOW_FEATURES})
+        return out
+    lam_t = np.asarray(lmp_t_gbp_per_kwh, dtype=float)[tick:n_ticks]
+    lam_fr = np.asarray(fr_price_gbp_per_kw_h, dtype=float)[tick:n_ticks]
+    out["lmp_t_gbp_per_kwh"] = float(lam_t[0])
+    k = np.where(np.isfinite(ticks_to_deadline), ticks_to_deadline, 1.0)
+    k = np.clip(k, 1, lam_t.shape[0]).astype(int)
+    on = np.arange(lam_t.shape[0])[None, :] < k[:, None]  # (n, W): inside the window
+    live = connected.astype(bool)
+
+    def summary(prices: np.ndarray) -> tuple[np.ndarray, ...]:
+        win = np.broadcast_to(prices, on.shape)
+        mean = np.where(on, win, 0.0).sum(1) / k
+        lo = np.where(on, win, np.inf)
+        hi = np.where(on, win, -np.inf)
+        return mean, lo.min(1), hi.max(1), lo.argmin(1) * TICK_H, hi.argmax(1) * TICK_H
+
+    t_mean, t_min, t_max, t_argmin, _ = summary(lam_t)
+    f_mean, _, f_max, _, f_argmax = summary(lam_fr)
+    vals = (t_mean, t_min, t_max, t_argmin, f_mean, f_max, f_argmax)
+    out.update({k_: np.where(live, v, 0.0) for k_, v in zip(WINDOW_FEATURES, vals, strict=True)})
+    return out
 
 
 def build_observations(
@@ -74,11 +172,13 @@ def observe(
     lmp_q_gbp_per_kvarh: np.ndarray,
     n_ticks: int,
     layout: Sequence[str] = OBS_LAYOUT,
+    lmp_t_gbp_per_kwh: np.ndarray | None = None,
 ) -> np.ndarray:
     """o_t of every EV of ``fleet_day`` (a ``FleetDay``) at its current tick, shape (n, d).
 
     ``fr_price_gbp_per_kw_h`` (≥ n_ticks,) and ``fr_scheduled_kw`` (≥ n_ticks, n) are the
-    day-ahead λFR and R̃; the LMPs (n,) are those at each EV's bus settled at the previous tick.
+    day-ahead λFR and R̃; the LMPs (n,) are those at each EV's bus settled at the previous tick;
+    ``lmp_t_gbp_per_kwh`` (≥ n_ticks,) the day-ahead λ^T, needed by the day-ahead extras.
     At ``tick == n_ticks`` this is the terminal observation.
     """
     t, n = fleet_day.tick, fleet_day.plan.n
@@ -100,6 +200,20 @@ def observe(
         feats["fr_scheduled_kw"] = np.zeros(n)
     feats["lmp_p_gbp_per_kwh"] = lmp_p_gbp_per_kwh
     feats["lmp_q_gbp_per_kvarh"] = lmp_q_gbp_per_kvarh
+    if DAY_AHEAD_FEATURES.intersection(layout):
+        if lmp_t_gbp_per_kwh is None:
+            raise ValueError(
+                f"observation layout {list(layout)} needs the day-ahead λ^T: pass lmp_t_gbp_per_kwh"
+            )
+        if t < fleet_day.plan.n_ticks:
+            ttd = fleet_day.plan.ticks_to_departure[t]
+        else:
+            ttd = np.full(n, np.inf)
+        feats.update(
+            day_ahead_features(
+                t, n_ticks, ttd, feats["connected"], lmp_t_gbp_per_kwh, fr_price_gbp_per_kw_h
+            )
+        )
     return build_observations(feats, n, layout)
 
 

@@ -23,7 +23,7 @@ from rclpy.serialization import serialize_message
 from ev_agents.dispatch import Dispatch, RewardBreakdown
 from ev_agents.host import EvHost, PolicyRefusedError
 from ev_agents.node import EvHostNode
-from ev_agents.observation import OBS_LAYOUT
+from ev_agents.observation import scenario_layout
 from tsodso_core.fleet import fleet_from_scenario
 from tsodso_core.ros import QOS_LATCHED, QOS_STREAM, spin_node
 from tsodso_core.scenario import ScenarioError
@@ -92,7 +92,9 @@ class EdgeHostNode(EvHostNode):
             return
         if self.learner is None:
             cfg = self.cfg.replace(algo=msg.algo, max_staleness=int(msg.max_staleness))
-            self.learner = EdgeLearner(OBS_LAYOUT, cfg, self.fleet_index, self.fleet_n, self.groups)
+            self.learner = EdgeLearner(
+                scenario_layout(self.scenario), cfg, self.fleet_index, self.fleet_n, self.groups
+            )
         try:
             self.learner.begin(
                 msg.iteration,
@@ -121,7 +123,7 @@ class EdgeHostNode(EvHostNode):
         if self.learner is None or self.learner.iteration < 0:
             return super()._dispatch_for_tick(tick)  # no θ yet: the starting policy
         h = self.host
-        step = self.learner.act(h.observations())
+        step = self.learner.act(h.observations(self.learner.policy.obs_layout))
         h.pending = h.fleet_day.dispatch(step.actions, h.schedule.fr_scheduled_kw[h.tick])
         return h.pending
 

@@ -31,7 +31,7 @@ from rclpy.serialization import serialize_message
 from dso_node.profiles import days_of_split
 from ev_agents.checkpoint import save_policy
 from ev_agents.network import set_torch_threads
-from ev_agents.observation import OBS_LAYOUT
+from ev_agents.observation import scenario_layout
 from tsodso_core.fleet import fleet_from_scenario
 from tsodso_core.ros import (
     HOST_GROUPS_PARAMETER,
@@ -149,7 +149,9 @@ class LapgTrainerNode(Node):
         changes["checkpoint_every"] = p["checkpoint_every"]
         cfg = cfg.replace(**{k: v for k, v in changes.items() if v})
         fleet = fleet_from_scenario(self.scenario)
-        self.core = Coordinator(OBS_LAYOUT, fleet.agent_ids, cfg, training_days(p["days"], cfg))
+        self.core = Coordinator(
+            scenario_layout(self.scenario), fleet.agent_ids, cfg, training_days(p["days"], cfg)
+        )
         self.cfg = cfg
         self.hosts = [h.strip() for h in p["expected_hosts"].split(",") if h.strip()]
         self.signer: Signer | None = None

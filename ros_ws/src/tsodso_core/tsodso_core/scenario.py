@@ -95,6 +95,17 @@ SCHEMA: dict[str, Field] = {
             "the only folder checkpoints may be loaded from, relative to the scenario file",
             default="../../policies",
         ),
+        observation=Field(
+            str,
+            "what a policy trained on this scenario observes (the EV agents' observation "
+            "layouts): paper (the paper's five features), base (those and connected, hours "
+            "to departure, energy needed), time (base and the time of day), price (time and the "
+            "day-ahead λT of the tick), window (price and λT, λFR summaries over the EV's "
+            "declared remaining window). A trained policy keeps its own: hosts and evaluations "
+            "observe what its file names",
+            default="base",
+            choices=("paper", "base", "time", "price", "window"),
+        ),
         kappa_gbp_per_kw_h=Field(
             float,
             "penalty κ per kW of scheduled FR not delivered, per hour (eq. reward dso)",

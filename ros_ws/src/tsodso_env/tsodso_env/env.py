@@ -68,7 +68,7 @@ from ev_agents.dispatch import (
     reward,
 )
 from ev_agents.firm_reserve import FR_DELIVERY_MODES
-from ev_agents.observation import OBS_BOUNDS, OBS_LAYOUT, observe
+from ev_agents.observation import OBS_BOUNDS, OBS_LAYOUT, observe, scenario_layout
 from tso_node.schedules import DayAheadProvider, DayInfeasibleError, DaySchedule
 from tsodso_core.clock import TICK_H, TICKS_PER_DAY
 from tsodso_core.fleet import Fleet, FleetConfig, FleetConfigError, fleet_from_scenario
@@ -121,6 +121,14 @@ def scenario_for_env(
         ev["kappa_gbp_per_kw_h"] = float(kappa_gbp_per_kw_h)
     out["ev"] = ev
     return out
+
+
+def scenario_obs_layout(scenario: Mapping[str, Any]) -> tuple[str, ...]:
+    """The layout of the scenario's ``ev.observation`` (default ``base``: ``OBS_LAYOUT``)."""
+    try:
+        return scenario_layout(scenario)
+    except ValueError as exc:
+        raise EnvConfigError(str(exc)) from None
 
 
 def fleet_for_env(scenario: Mapping[str, Any]) -> Fleet:
@@ -443,6 +451,7 @@ class VectorEnvCore:
             self._lmp_q,
             self.n_ticks,
             self.obs_layout,
+            self._price,
         )
 
     def end_of_day(self) -> dict[str, Any]:
@@ -487,7 +496,8 @@ class TsoDsoEvEnv(ParallelEnv):
     Arguments beyond the scenario override its ``ev``/``tso`` sections: ``fleet_cfg``
     (FleetConfig keys), ``n_ev``, ``kappa_gbp_per_kw_h``, ``provider`` (default: the scenario's
     TSO case or config/cases/tso_6bus.yaml, cache in ~/.cache/tsodso/day_ahead), ``split``,
-    ``days`` (a subset of the split's days to draw from), ``obs_layout``,
+    ``days`` (a subset of the split's days to draw from), ``obs_layout`` (None: the
+    scenario's ``ev.observation``),
     ``substation_price`` ("tso": λ^T from the TSO schedule; "scenario": dso.substation_price).
 
     ``reset(seed, options)``: ``options["day"]`` (date or YYYY-MM-DD) forces the day; other
@@ -513,7 +523,7 @@ class TsoDsoEvEnv(ParallelEnv):
         provider: DayAheadProvider | None = None,
         split: Split = "train",
         days: Sequence[dt.date] | None = None,
-        obs_layout: Sequence[str] = OBS_LAYOUT,
+        obs_layout: Sequence[str] | None = None,
         substation_price: Literal["tso", "scenario"] = "tso",
         render_mode: str | None = None,
     ) -> None:
@@ -523,6 +533,8 @@ class TsoDsoEvEnv(ParallelEnv):
                 "render_mode=None; a run folder's figures/ are drawn by tsodso_bringup.report)"
             )
         scenario = scenario_for_env(scenario, fleet_cfg, n_ev, kappa_gbp_per_kw_h)
+        if obs_layout is None:
+            obs_layout = scenario_obs_layout(scenario)
         fleet = fleet_for_env(scenario)
         if provider is None:
             provider = DayAheadProvider.from_scenario(scenario)

@@ -27,7 +27,14 @@ from tsodso_core.clock import tick_time
 from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv, VectorEnvCore
 
-from .evaluate import EvaluationError, Method, day_frequency, load_method, parse_eval_days
+from .evaluate import (
+    EvaluationError,
+    Method,
+    begin_method_day,
+    day_frequency,
+    load_method,
+    parse_eval_days,
+)
 
 DAY_COLUMNS = (
     "tick",
@@ -49,8 +56,7 @@ def station_day(
 ) -> tuple[list[dict], list[dict], np.ndarray]:
     """Per tick and station group: prices and voltage at its bus, its summed P, Q, FR; the
     day's frequency rows; and every EV's delivered FR per tick ((T, n) kW per vehicle)."""
-    obs, _ = core.reset_arrays(day=day)
-    method.begin_day(core)
+    obs = begin_method_day(core, method, day)
     st = core.fleet.station_index
     names = [s.name for s in core.fleet.stations]
     groups = [int(g) for g in np.unique(st)]

@@ -54,6 +54,7 @@ from tqdm import tqdm
 
 from dso_node.profiles import days_of_split
 from ev_agents.checkpoint import PolicyFileError, load_any_policy
+from ev_agents.observation import OBS_BOUNDS
 from ev_agents.rules import RULE_POLICIES, make_rule_policy
 from lapg_trainer.rollout import ActFn, rollout
 from tso_node.frequency import simulate_schedule_period
@@ -149,6 +150,8 @@ class Method:
     act: Callable[[np.ndarray], np.ndarray]  # obs (n, d) -> env actions (n, 3)
     begin_day: Callable[[VectorEnvCore], None] = lambda core: None
     plan: dict[str, Any] = field(default_factory=lambda: dict(NO_PLAN))  # the day's planning
+    #: what ``act`` observes (a policy's own layout); None: it reads no observation
+    obs_layout: tuple[str, ...] | None = None
 
 
 def _rule(name: str) -> Method:
@@ -160,7 +163,9 @@ def _rule(name: str) -> Method:
         if hasattr(policy, "set_day_prices"):
             policy.set_day_prices(core.substation_price_gbp_per_kwh)
 
-    return Method(f"{RULE_PREFIX}{name}", lambda obs: policy.act(obs), begin_day)
+    return Method(
+        f"{RULE_PREFIX}{name}", lambda obs: policy.act(obs), begin_day, obs_layout=policy.obs_layout
+    )
 
 
 def _following(
@@ -264,10 +269,20 @@ def load_method(spec: str, core: VectorEnvCore) -> Method:
             "policy.pt or ppo_policies.pt path"
         )
     try:
-        policy = load_any_policy(path, core.obs_layout, core.agent_ids)
+        policy = load_any_policy(path, agent_ids=core.agent_ids)
     except PolicyFileError as exc:
         raise EvaluationError(str(exc)) from None
-    return Method(str(path), lambda obs: policy.act(obs, deterministic=True))
+    unknown = [k for k in policy.obs_layout if k not in OBS_BOUNDS]
+    if unknown:
+        raise EvaluationError(
+            f"{path} observes {unknown}, which the environment cannot build: use a policy of "
+            "one of the layouts of ev_agents.observation.OBSERVATIONS"
+        )
+    return Method(
+        str(path),
+        lambda obs: policy.act(obs, deterministic=True),
+        obs_layout=tuple(policy.obs_layout),
+    )
 
 
 # ------------------------------------------------------------------------------- days
@@ -324,13 +339,22 @@ def day_frequency(
     return frequency_rows(result, np.stack(fr_kw), core.fleet.config.cohort_size)
 
 
+def begin_method_day(core: VectorEnvCore, method: Method, day: dt.date) -> np.ndarray:
+    """Reset ``core`` to ``day`` in the method's observation layout (a policy observes what it
+    was trained on), start the method's day; the first observation."""
+    if method.obs_layout is not None:
+        core.obs_layout = method.obs_layout
+    obs, _ = core.reset_arrays(day=day)
+    method.begin_day(core)
+    return obs
+
+
 def evaluate_day(
     core: VectorEnvCore, method: Method, day: dt.date
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """One day with ``method``: the revenue parts over EVs and ticks, what it cost to act, and
     the frequency after the largest infeed loss in every period (the second value)."""
-    obs, _ = core.reset_arrays(day=day)
-    method.begin_day(core)
+    obs = begin_method_day(core, method, day)
     sums = dict.fromkeys(PARTS, 0.0)
     total, n_viol, decide_ms, fr_kw, away_gbp = 0.0, 0, [], [], 0.0
     done, info = False, {}
