@@ -34,11 +34,14 @@ pytestmark = pytest.mark.fast
 DAY = "2016-12-03"
 
 
-def _train(out: Path, provider: DayAheadProvider, algo: str, seed: int = 1) -> Path:
+def _train(
+    out: Path, provider: DayAheadProvider, algo: str, seed: int = 1, sets: tuple[str, ...] = ()
+) -> Path:
     argv = [
         "--scenario",
         str(SCENARIO),
         *SET_ARGS,
+        *(a for kv in sets for a in ("--set", kv)),
         "--days",
         *(d.isoformat() for d in TRAIN_DAYS),
         "--algo",
@@ -370,3 +373,40 @@ def _env_with(provider):
         return TsoDsoEvEnv(*args, provider=provider, **kwargs)
 
     return make
+
+
+def test_policies_of_other_observations_evaluate_side_by_side(
+    tmp_path: Path, provider: DayAheadProvider
+) -> None:
+    """A policy trained with ev.observation: window keeps its layout in its file; evaluated
+    beside one of the base layout and a rule, each observes what it was trained on; and the
+    diagnostics of it run against the oracle."""
+    from ev_agents.checkpoint import load_any_policy
+    from ev_agents.observation import OBSERVATIONS
+    from tsodso_experiments import diagnostics
+
+    base = _train(tmp_path / "base", provider, "la-dppo") / "policy.pt"
+    window = _train(tmp_path / "win", provider, "la-dppo", sets=("ev.observation=window",))
+    window = window / "policy.pt"
+    assert load_any_policy(window).obs_layout == OBSERVATIONS["window"]
+    assert load_any_policy(base).obs_layout == OBSERVATIONS["base"]
+    out = tmp_path / "eval"
+    assert _evaluate(out, provider, f"{window},{base},rule:price_following") == 0
+    with (out / "evaluation.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["method"] for r in rows] == [str(window), str(base), "rule:price_following"]
+    diag = tmp_path / "diag"
+    argv = ["--scenario", str(SCENARIO), *SET_ARGS, "--policy", str(window)]
+    argv += ["--days", DAY, "--day", DAY, "--out", str(diag)]
+    assert diagnostics.main(argv, provider=provider) == 0
+    doc = json.loads((diag / "diagnostics.json").read_text())
+    assert doc["observation"] == list(OBSERVATIONS["window"])
+    for name, part in doc["by_station_type"].items():
+        if name in ("home", "office"):
+            assert 0.0 <= part["fr_held_over_scheduled_plugged_in"] <= 1.0 + 1e-9
+    assert doc["by_station_type"]["departures_oracle"]["n"] >= 0
+    with (diag / "actions.csv").open() as fh:
+        table = list(csv.DictReader(fh))
+    assert {r["station_type"] for r in table} <= {"home", "office"} and len(table) % 24 == 0
+    assert (diag / "diagnostics.png").stat().st_size > 10_000
+    assert diagnostics.main([*argv[:-2], "--out", str(diag), "--day", "2016-05-01"]) == 2
