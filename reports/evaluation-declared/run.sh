@@ -36,6 +36,7 @@ for step in "${steps[@]}"; do
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
     compare)
       python -m tsodso_experiments.compare --learning reports/learning-bound/december \
+        --away-from "$OUT/reference" \
         --evaluations "$OUT/reference" "$OUT/admm" "$OUT/admm-mpc" --out "$OUT" ;;
     *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare)" >&2; exit 2 ;;
   esac

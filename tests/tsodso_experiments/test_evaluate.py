@@ -333,10 +333,13 @@ def test_compare_charges_older_rows_the_penalty_of_evs_away(tmp_path: Path) -> N
     assert la["cumulative_total_gbp"] == pytest.approx(30.0 - 5.0)
     assert la["cumulative_penalty_gbp"] == la["cumulative_penalty_away_gbp"] == pytest.approx(5.0)
     assert oracle["cumulative_total_gbp"] == pytest.approx(24.0)  # it had the column: unchanged
+    assert doc["ratios"]["la-dppo_over_oracle"] == pytest.approx(25.0 / 24.0)
+    assert doc["ratios_without_penalty_away"]["la-dppo_over_oracle"] == pytest.approx(30.0 / 29.0)
     # Without --away-from the older rows stay as they were and say they lack the column.
     assert compare.main(argv) == 0
     doc = json.loads((out / "summary.json").read_text())
     assert doc["methods"]["la-dppo"]["cumulative_penalty_away_gbp"] is None
+    assert doc["ratios_without_penalty_away"] == {}
     # A folder whose methods disagree on it (firm FR beside priced) is refused.
     _eval_folder(tmp_path / "mixed", "oracle", [1.0, 1.0], away=[2.0, 9.0])
     with (tmp_path / "mixed" / "evaluation.csv").open("a", newline="") as fh:

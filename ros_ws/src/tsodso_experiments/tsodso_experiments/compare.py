@@ -174,9 +174,19 @@ def summarise(methods: dict[str, dict[str, Any]], days: list[str]) -> dict[str, 
     return out
 
 
-def ratios(summary: dict[str, Any]) -> dict[str, float]:
-    """LA-DPPO's cumulative revenue over the others', where both are present."""
-    total = {k: v["cumulative_total_gbp"] for k, v in summary.items()}
+def ratios(summary: dict[str, Any], without_away: bool = False) -> dict[str, float]:
+    """LA-DPPO's cumulative revenue over the others', where both are present; with
+    ``without_away`` of the revenue less the penalty of EVs away, which no method can change
+    (every method must then have it), so that a common loss does not move the ratios."""
+    if without_away:
+        if any(v["cumulative_penalty_away_gbp"] is None for v in summary.values()):
+            return {}
+        total = {
+            k: v["cumulative_total_gbp"] + v["cumulative_penalty_away_gbp"]
+            for k, v in summary.items()
+        }
+    else:
+        total = {k: v["cumulative_total_gbp"] for k, v in summary.items()}
     out = {}
     if "la-dppo" in total:
         for other in ("admm", "ppo", "dppo", "oracle", "rule:price_following"):
@@ -258,6 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "rows_charged_away_penalty": n_added,
         "methods": summary,
         "ratios": ratios(summary),
+        "ratios_without_penalty_away": ratios(summary, without_away=True),
         "paper_ratios": PAPER_RATIOS,
     }
     write_json(args.out / "summary.json", doc)
