@@ -3,7 +3,8 @@
 # iteration count), two at a time on this 2-core machine, then the report:
 #   reports/learning/train_runs.sh [ITERATIONS] [RUNS_DIR] [REPORT_DIR] [KEY=VALUE ...]
 # KEY=VALUE are scenario overrides for every run (e.g. train.min_std=0.05). A run already
-# finished in RUNS_DIR is kept; one cut off is resumed from its checkpoint.
+# finished in RUNS_DIR is kept; one cut off is resumed from its checkpoint. ALGOS (environment,
+# default "la-dppo dppo ppo") trains only these algorithms.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 ITER=${1:-800}
@@ -15,7 +16,7 @@ mkdir -p "$RUNS"
 cd "$ROOT"
 jobs=()
 # LA-DPPO's seeds first, then DPPO's, then PPO's: a session cut short still has the method's
-for algo in la-dppo dppo ppo; do
+for algo in ${ALGOS:-la-dppo dppo ppo}; do
   for seed in 0 1 2; do jobs+=("$algo $seed"); done
 done
 one() {

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Issue 21 §2, the observation ablation: LA-DPPO, seeds 0-2, the same iterations, under the
+# defaults (ev.forecast: declared, the actor's bound term), one run folder per ev.observation
+# layout (docs/learning.md, "What a policy observes"). Each final policy is kept in
+# reports/learning-obs/<layout>/policies/, evaluated on the 30 November training days (where the
+# layout is chosen: november/<layout>-seed<k>/, compared in november/summary.json) and, by
+# train_runs.sh's report step, on December (<layout>/december/: reported, never used to choose).
+#   reports/learning-obs/run.sh [ITERATIONS] [LAYOUT ...]
+#   (default 800 iterations; layouts paper base time price window)
+# Resumable: finished runs and evaluated days are kept, a run cut off resumes from its checkpoint.
+set -euo pipefail
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+cd "$ROOT"
+ITER=${1:-800}
+layouts=("${@:2}")
+[ ${#layouts[@]} -eq 0 ] && layouts=(paper base time price window)
+OUT=reports/learning-obs
+for lay in "${layouts[@]}"; do
+  ALGOS=la-dppo reports/learning/train_runs.sh "$ITER" "runs/learning-obs/$lay" "$OUT/$lay" \
+    "ev.observation=$lay"
+  mkdir -p "$OUT/$lay/policies"
+  for seed in 0 1 2; do
+    dir=$(grep -l "\"seed\": $seed," "runs/learning-obs/$lay"/*/train.json | head -1 | xargs dirname)
+    cp "$dir/policy.pt" "$OUT/$lay/policies/la-dppo-seed$seed.pt"
+  done
+done
+# shellcheck disable=SC1091
+source scripts/env.sh
+for lay in "${layouts[@]}"; do
+  for seed in 0 1 2; do
+    ./scripts/evaluate --policy "$OUT/$lay/policies/la-dppo-seed$seed.pt" --split train \
+      --days november --out "$OUT/november/$lay-seed$seed" --resume --no-progress
+  done
+done
+python -m tsodso_experiments.compare --learning "$OUT/november" --out "$OUT/november"
