@@ -1,0 +1,199 @@
+"""The communication-reward front of LA-DPPO from training runs (issue 21 §1).
+
+    python -m tsodso_experiments.front --points reports/learning-front/* \
+        --anchors reports/learning-bound --out reports/learning-front
+
+Each ``--points`` folder is one setting (a ``tsodso_experiments.report`` output: its
+``training/<algo>-seed<k>/metrics.csv``); each ``--anchors`` folder contributes its DPPO and PPO
+runs as reference points. Per run: uploads and upload bytes per iteration (the mean over all
+iterations), the share of uploads the staleness clock forced (``forced``) and the share
+Condition 1 selected (the rest), and the converged training reward, the mean of the last
+``--last`` iterations' ``reward_total_gbp`` (training days only). Per setting: the seeds' mean
+and range, and both relative to the anchors' DPPO (uploads over DPPO's, reward over DPPO's).
+
+Writes ``front.csv`` (one row per setting), ``front.json`` (with the per-seed values, the
+settings on the non-dominated front and the command) and ``front.png`` (reward against uploads,
+seed ranges as bars, the front as a line).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import re
+import shlex
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tsodso_core.runfolder import write_json
+
+RUN_DIR = re.compile(r"^(?P<algo>[a-z-]+)-seed(?P<seed>\d+)$")
+ANCHOR_ALGOS = ("dppo", "ppo")
+
+
+def run_figures(metrics: Path, last: int) -> dict[str, float]:
+    """One run's communication and converged reward from its metrics.csv."""
+    with metrics.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise ValueError(f"{metrics} has no iterations: the run did not start")
+    col = {k: np.array([float(r[k]) for r in rows]) for k in ("uploads", "forced")}
+    col["bytes"] = np.array([float(r["upload_bytes"]) for r in rows])
+    reward = np.array([float(r["reward_total_gbp"]) for r in rows])
+    uploads = float(col["uploads"].sum())
+    forced = float(np.minimum(col["forced"], col["uploads"]).sum())
+    return {
+        "iterations": len(rows),
+        "uploads_per_iteration": float(col["uploads"].mean()),
+        "upload_bytes_per_iteration": float(col["bytes"].mean()),
+        "forced_share": forced / uploads if uploads else 0.0,
+        "selected_share": 1.0 - forced / uploads if uploads else 0.0,
+        "reward_gbp": float(reward[-min(last, len(reward)) :].mean()),
+    }
+
+
+def folder_runs(folder: Path, last: int, algos: Sequence[str] | None = None) -> dict[str, dict]:
+    """{algo: {seed: figures}} of a report folder's training/ runs (only ``algos`` if given)."""
+    out: dict[str, dict] = {}
+    training = folder / "training"
+    if not training.is_dir():
+        raise FileNotFoundError(f"{training} is missing: run the report step for {folder} first")
+    for sub in sorted(training.iterdir()):
+        m = RUN_DIR.match(sub.name)
+        if m is None or not (sub / "metrics.csv").is_file():
+            continue
+        if algos is not None and m["algo"] not in algos:
+            continue
+        out.setdefault(m["algo"], {})[int(m["seed"])] = run_figures(sub / "metrics.csv", last)
+    return out
+
+
+def aggregate(name: str, seeds: dict[int, dict[str, float]]) -> dict[str, Any]:
+    """The seeds' mean and range of each figure."""
+    keys = list(next(iter(seeds.values())))
+    row: dict[str, Any] = {"setting": name, "seeds": len(seeds)}
+    for k in keys:
+        vals = np.array([s[k] for s in seeds.values()], dtype=float)
+        row[k] = float(vals.mean())
+        row[f"{k}_min"], row[f"{k}_max"] = float(vals.min()), float(vals.max())
+    row["per_seed"] = {str(s): v for s, v in sorted(seeds.items())}
+    return row
+
+
+def non_dominated(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Settings no other beats on both fewer uploads and more reward (the front), by uploads."""
+    front = []
+    for r in rows:
+        beaten = any(
+            o["uploads_per_iteration"] <= r["uploads_per_iteration"]
+            and o["reward_gbp"] >= r["reward_gbp"]
+            and (
+                o["uploads_per_iteration"] < r["uploads_per_iteration"]
+                or o["reward_gbp"] > r["reward_gbp"]
+            )
+            for o in rows
+        )
+        if not beaten:
+            front.append(r)
+    return [r["setting"] for r in sorted(front, key=lambda r: r["uploads_per_iteration"])]
+
+
+def plot(rows: Sequence[dict[str, Any]], front: Sequence[str], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    for r in rows:
+        anchor = r["setting"] in ANCHOR_ALGOS
+        x, y = r["uploads_per_iteration"], r["reward_gbp"]
+        ax.errorbar(
+            x,
+            y,
+            xerr=[[x - r["uploads_per_iteration_min"]], [r["uploads_per_iteration_max"] - x]],
+            yerr=[[y - r["reward_gbp_min"]], [r["reward_gbp_max"] - y]],
+            fmt="s" if anchor else "o",
+            color="black" if anchor else "C0",
+            capsize=3,
+        )
+        ax.annotate(r["setting"], (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8)
+    by = {r["setting"]: r for r in rows}
+    pts = [by[s] for s in front if s not in ANCHOR_ALGOS]
+    if len(pts) > 1:
+        ax.plot(
+            [p["uploads_per_iteration"] for p in pts],
+            [p["reward_gbp"] for p in pts],
+            "C0--",
+            lw=1,
+            label="non-dominated LA-DPPO settings",
+        )
+        ax.legend(fontsize=8)
+    ax.set_xlabel("uploads per iteration (mean over the run)")
+    ax.set_ylabel("training reward, mean of the last iterations (GBP, all EVs)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tsodso_experiments.front", description=__doc__)
+    p.add_argument("--points", type=Path, nargs="+", required=True, help="one folder a setting")
+    p.add_argument("--anchors", type=Path, nargs="*", default=[], help="DPPO / PPO report folders")
+    p.add_argument("--algo", default="la-dppo", help="the algorithm of the --points runs")
+    p.add_argument("--last", type=int, default=100, help="iterations of the converged reward")
+    p.add_argument("--out", type=Path, required=True)
+    args = p.parse_args(argv)
+    if args.last < 1:
+        print("front: --last must be at least 1 iteration", file=sys.stderr)
+        return 2
+    rows = []
+    try:
+        for folder in args.points:
+            runs = folder_runs(folder, args.last, (args.algo,)).get(args.algo)
+            if runs:
+                rows.append(aggregate(folder.name, runs))
+        for folder in args.anchors:
+            for algo, runs in folder_runs(folder, args.last, ANCHOR_ALGOS).items():
+                rows.append(aggregate(algo, runs))
+    except (FileNotFoundError, ValueError, KeyError) as exc:
+        print(f"front: {exc}", file=sys.stderr)
+        return 2
+    if not rows:
+        print(f"front: no {args.algo} run in {[str(f) for f in args.points]}", file=sys.stderr)
+        return 2
+    dppo = next((r for r in rows if r["setting"] == "dppo"), None)
+    for r in rows:
+        if dppo is not None:
+            r["uploads_over_dppo"] = r["uploads_per_iteration"] / dppo["uploads_per_iteration"]
+            r["reward_over_dppo"] = r["reward_gbp"] / dppo["reward_gbp"]
+    front = non_dominated(rows)
+    args.out.mkdir(parents=True, exist_ok=True)
+    flat = [{k: v for k, v in r.items() if k != "per_seed"} for r in rows]
+    with (args.out / "front.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, list(flat[0]), lineterminator="\n", extrasaction="ignore")
+        w.writeheader()
+        w.writerows(flat)
+    write_json(
+        args.out / "front.json",
+        {
+            "command": "python -m tsodso_experiments.front "
+            + shlex.join(sys.argv[1:] if argv is None else argv),
+            "last_iterations": args.last,
+            "settings": rows,
+            "non_dominated": front,
+        },
+    )
+    plot(rows, front, args.out / "front.png")
+    print(json.dumps({r["setting"]: round(r["uploads_per_iteration"], 1) for r in rows}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
