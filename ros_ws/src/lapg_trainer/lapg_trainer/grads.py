@@ -192,7 +192,10 @@ def clip_agent_norms(
     sq = {"actor": 0.0, "critic": 0.0}
     for name, g in grads.items():
         part = "actor" if is_actor(name) else "critic"
-        sq[part] = sq[part] + g.double().pow(2).flatten(1).sum(1)
+        flat = g.flatten(1)
+        # summed in float32 (as lapg._row_sq_norms), then float64: no float64 copy of the
+        # (n, P) gradients, which took 0.44 s of a 1.3 s update at 120 EVs
+        sq[part] = sq[part] + torch.linalg.vecdot(flat, flat).double()
     norms = {k: torch.as_tensor(v, dtype=torch.float64).sqrt() for k, v in sq.items()}
     if max_norm <= 0:
         return dict(grads), norms["actor"], norms["critic"]
