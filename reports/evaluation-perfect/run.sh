@@ -1,15 +1,36 @@
 #!/usr/bin/env bash
-# reports/evaluation-perfect/: the oracle, the shipped policy and the rules on the 31 December
-# days under ev.forecast: perfect, on this machine kind (2-core AMD EPYC, CI's), where the
-# TSO's commitments differ from those of reports/evaluation/ (reports/README.md, "On another
-# machine"). tests/tsodso_experiments/test_perfect_reproduces.py re-evaluates one day of it.
-#   reports/evaluation-perfect/run.sh
+# reports/evaluation-perfect/: December under ev.forecast: perfect, on this machine kind (2-core
+# AMD EPYC, CI's), where the TSO's commitments differ from those of reports/evaluation/
+# (reports/README.md, "On another machine"). tests/tsodso_experiments/test_perfect_reproduces.py
+# re-evaluates one day of the reference step.
+#   reports/evaluation-perfect/run.sh [STEP ...]   steps: reference admm firm admm-mpc
+#                                                  (default: reference, the committed table)
+# reference: the oracle, the policy trained under perfect and the rules, into this folder (as
+# committed on 2026-12-18); admm, firm, admm-mpc: into admm/, firm/, admm-mpc/ (each resumable).
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
 ./scripts/bootstrap >&2
 # shellcheck disable=SC1091
 source scripts/env.sh
-./scripts/evaluate \
-  --policy policies/la-dppo-ieee33-120ev-seed0.pt,oracle,rule:price_following,rule:uncoordinated \
-  --out reports/evaluation-perfect --days december --set ev.forecast=perfect --resume --no-progress
+OUT=reports/evaluation-perfect
+D=(--days december --set ev.forecast=perfect --resume --no-progress)
+PERFECT_TRAINED=policies/la-dppo-ieee33-120ev-seed0.pt
+steps=("$@")
+[ ${#steps[@]} -eq 0 ] && steps=(reference)
+for step in "${steps[@]}"; do
+  case "$step" in
+    reference)
+      ./scripts/evaluate \
+        --policy "$PERFECT_TRAINED,oracle,rule:price_following,rule:uncoordinated" \
+        --out "$OUT" "${D[@]}" ;;
+    admm)  # the EVs known, the feeder's demand/PV over 5 reduced scenarios
+      ./scripts/evaluate --policy admm,admm-perfect --out "$OUT/admm" "${D[@]}" ;;
+    firm)
+      ./scripts/evaluate --policy "oracle,rule:price_following,$PERFECT_TRAINED" \
+        --out "$OUT/firm" --set ev.fr_delivery=firm "${D[@]}" ;;
+    admm-mpc)  # re-plans correct only for the feeder's scenarios here
+      ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
+    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc)" >&2; exit 2 ;;
+  esac
+done
