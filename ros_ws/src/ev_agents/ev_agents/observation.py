@@ -16,7 +16,7 @@ real time from the day-ahead schedule and the EV's own declaration, none from th
   window, ticks t … t + k − 1 with k = ticks to its pending deadline (the declared departure;
   for a home EV the end of the day), cut at the day's horizon: mean, min and max of λ^T and the
   hours from now to its min (the cheapest energy), mean and max of λFR and the hours to its
-  max. 0 for an EV not plugged in, or with no deadline pending (then the window is this tick).
+  max. 0 for an EV not plugged in; with no deadline pending the window is this tick.
 
 Timing (docs/architecture.md, "Model notes"): at tick t, λP and λQ at the EV's bus are those
 *settled at tick t − 1* (tick 0: a base solve without EVs); λFR and R̃ are the day-ahead values
