@@ -316,6 +316,14 @@ def test_compare_averages_seeds_and_keeps_the_common_days(tmp_path: Path) -> Non
     assert doc["ratios"]["la-dppo_over_admm"] == pytest.approx(34.0 / 10.0)
     assert (out / "cumulative_revenue.png").stat().st_size > 1000
     assert compare.main(["--evaluations", str(tmp_path / "none"), "--out", str(out)]) == 2
+    # A second learning folder under a label: its methods stand beside the first's.
+    _eval_folder(tmp_path / "multi" / "ppo-seed0", "c.pt", [1.0, 2.0])
+    argv += ["--learning", f"e4m4-={tmp_path / 'multi'}"]
+    assert compare.main([*argv, "--out", str(out)]) == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["methods"]["e4m4-ppo"]["cumulative_total_gbp"] == pytest.approx(3.0)
+    assert doc["methods"]["la-dppo"]["cumulative_total_gbp"] == pytest.approx((30 + 38) / 2)
+    assert compare.main([*argv, "--learning", str(tmp_path / "gone"), "--out", str(out)]) == 2
 
 
 def test_compare_charges_older_rows_the_penalty_of_evs_away(tmp_path: Path) -> None:

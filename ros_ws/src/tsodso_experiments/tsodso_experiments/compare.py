@@ -69,16 +69,36 @@ def read_rows(folder: Path) -> list[dict[str, Any]]:
         return [typed_row(r) for r in csv.DictReader(fh)]
 
 
-def collect(learning: Path | None, evaluations: Sequence[Path]) -> dict[str, dict[str, Any]]:
-    """{method: {"seeds": {seed or name: {day: row}}}} from all input folders."""
+def learning_folders(specs: Sequence[str]) -> list[tuple[str, Path]]:
+    """(label, folder) of each ``--learning [LABEL=]FOLDER``; the label prefixes its methods."""
+    out = []
+    for spec in specs:
+        label, sep, folder = spec.rpartition("=")
+        out.append((label if sep else "", Path(folder)))
+    return out
+
+
+def collect(
+    learning: Path | str | Sequence[str] | None, evaluations: Sequence[Path]
+) -> dict[str, dict[str, Any]]:
+    """{method: {"seeds": {seed or name: {day: row}}}} from all input folders.
+
+    ``learning``: folders of ``<algo>-seed<k>`` evaluations, each ``[LABEL=]FOLDER``; a
+    labelled folder's methods are named ``<LABEL><algo>`` (e.g. ``e4m4-`` for PPO with 4
+    epochs and 4 minibatches beside the one-step ``ppo``)."""
     methods: dict[str, dict[str, Any]] = {}
-    if learning is not None:
-        for sub in sorted(p for p in learning.iterdir() if p.is_dir()):
+    if isinstance(learning, str | Path):
+        learning = [str(learning)]
+    for label, folder in learning_folders(learning or []):
+        if not folder.is_dir():
+            raise FileNotFoundError(f"{folder} is missing: give a folder of <algo>-seed<k> runs")
+        for sub in sorted(p for p in folder.iterdir() if p.is_dir()):
             m = SEED_DIR.match(sub.name)
             if m is None or not (sub / "evaluation.csv").is_file():
                 continue
             rows = read_rows(sub)
-            seeds = methods.setdefault(m["algo"], {"seeds": {}, "learned": True})["seeds"]
+            name = f"{label}{m['algo']}"
+            seeds = methods.setdefault(name, {"seeds": {}, "learned": True})["seeds"]
             seeds[int(m["seed"])] = {r["day"]: r for r in rows}
     for folder in evaluations:
         for r in read_rows(folder):
@@ -232,7 +252,13 @@ def plot(methods: dict[str, dict[str, Any]], days: list[str], path: Path) -> Non
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tsodso_experiments.compare", description=__doc__)
-    p.add_argument("--learning", type=Path, help="folder of <algo>-seed<k> evaluation folders")
+    p.add_argument(
+        "--learning",
+        action="append",
+        default=[],
+        metavar="[LABEL=]FOLDER",
+        help="folder of <algo>-seed<k> evaluation folders (repeatable; LABEL prefixes its methods)",
+    )
     p.add_argument("--evaluations", type=Path, nargs="*", default=[], help="evaluation folders")
     p.add_argument(
         "--away-from",
