@@ -57,10 +57,11 @@ def test_the_replan_takes_at_most_the_offer_and_stays_secure(
         np.testing.assert_allclose(res.ev_reserve_kw, first.ev_reserve_kw, atol=1e-5)
         # No shortfall, no cap: the first round's prices, not a dual of a cap that binds exactly
         # at the first round's optimum (which once priced FR at 1,568 against 54 GBP/MW/h).
-        np.testing.assert_allclose(
-            res.fr_price_gbp_per_mw_h, first.fr_price_gbp_per_mw_h, rtol=1e-4, atol=1e-3
-        )
-        np.testing.assert_allclose(res.lmp_gbp_per_mwh, first.lmp_gbp_per_mwh, rtol=1e-4, atol=1e-3)
+        # The first round stands as it is: a re-solve may land on another optimum of the same
+        # cost, where the over-the-cap loop caps it and the dual is not unique (2016-12-03).
+        np.testing.assert_array_equal(res.fr_price_gbp_per_mw_h, first.fr_price_gbp_per_mw_h)
+        np.testing.assert_array_equal(res.lmp_gbp_per_mwh, first.lmp_gbp_per_mwh)
+        assert report["replan_s"] == 0.0
     if share == 0.5:
         assert _delivered_is_secure(first, offer, cohort)[0] < -1e-3
     # The TSO keeps the cheaper of the commitment it had and a re-commitment for the shortfall.

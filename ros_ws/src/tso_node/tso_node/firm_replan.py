@@ -13,7 +13,8 @@ re-plans with it:
    set only in the periods the offer leaves short (and in any the solve then takes above the
    offer): where the offer is all of R̃ the cap would bind exactly at the first round's optimum,
    a degenerate point whose duals are not unique (2016-12-03 under firm FR: λ^FR 1,568 GBP/MW/h
-   in a period without shortfall, 54.4 with the cap 0.05 MW looser, at the same cost);
+   in a period without shortfall, 54.4 with the cap 0.05 MW looser, at the same cost). An offer
+   of all of R̃ in every period leaves the first round as it is (no re-solve);
 2. wherever the offer leaves a shortfall: the commitment MIP again (``formulation.build`` with
    the EV groups aggregated, nadir cuts, as ``commitment.solve_commitment`` builds it) with the
    same cap, keeping every unit the first round committed (it may only start more), then step 1
@@ -100,6 +101,8 @@ def replan_day_ahead(
     mip = first_round_report(first)
     t0 = time.perf_counter()
     short = cap_mw < first.ev_reserve_mw - 1e-9  # the periods the offer leaves short
+    if not short.any():
+        return _first_round_stands(first, offer, cap_mw)
     sol = _pricing_capped_where_needed(case, inp, ev_exact, counts, cap_mw, short)
     fixed_ok = _solved(sol)
     costs = {"fixed_commitment_cost_gbp": sol["objective"] if fixed_ok else None}
@@ -149,6 +152,26 @@ def replan_day_ahead(
         "replan_s": wall,
     }
     return res, report
+
+
+def _first_round_stands(
+    first: DayAheadResult, offer_kw: np.ndarray, cap_mw: np.ndarray
+) -> tuple[DayAheadResult, dict]:
+    """An offer of all of R̃ (to its resolution): the first round as it is, each agent's R̃'
+    its offer. Re-solving reaches the same cost, but the optimum is degenerate. The solve may
+    return another of its solutions. The over-the-cap loop then caps R_ev exactly at the first
+    round's value, and FR is priced by a dual that is not unique: on 2016-12-03 under
+    ev.forecast: declared, 1,436–1,559 GBP/MW/h in 7 periods against 7–54 in the first round,
+    with no shortfall anywhere."""
+    report = {
+        "recommitted": False,
+        "fixed_commitment_cost_gbp": first.pricing_objective_gbp,
+        "offer_mw": cap_mw.tolist(),
+        "shortfall_mw": (first.ev_reserve_mw - cap_mw).tolist(),
+        "ev_reserve_mw": first.ev_reserve_mw.tolist(),
+        "replan_s": 0.0,
+    }
+    return dataclasses.replace(first, ev_reserve_kw=offer_kw), report
 
 
 def _solved(sol: dict) -> bool:
