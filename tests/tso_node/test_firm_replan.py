@@ -80,6 +80,24 @@ def test_the_replan_takes_at_most_the_offer_and_stays_secure(
     assert np.isfinite(res.lmp_gbp_per_mwh).all() and np.isfinite(res.fr_price_gbp_per_mw_h).all()
 
 
+def test_an_offer_floored_a_little_past_the_resolution_is_all_of_r_tilde(
+    case, short_forecast, short_result
+):
+    """Offers are floored to OFFER_RESOLUTION_KW and R̃ − floor(R̃) can exceed it by float error
+    (2016-12-03 under declared: 5e-8 MW over the fleet): that is no shortfall, and the first
+    round stands, prices and all."""
+    from tso_node.firm_replan import OFFER_RESOLUTION_KW
+
+    first = short_result
+    offer = floor_offer_kw(first.ev_reserve_kw)
+    t, i = np.argwhere(first.ev_reserve_kw > 1e-3)[0]
+    offer[t, i] = first.ev_reserve_kw[t, i] - 1.5 * OFFER_RESOLUTION_KW
+    res, report = replan_day_ahead(case, short_forecast, DAY, first, offer)
+    assert report["replan_s"] == 0.0 and not report["recommitted"]
+    np.testing.assert_array_equal(res.fr_price_gbp_per_mw_h, first.fr_price_gbp_per_mw_h)
+    np.testing.assert_array_equal(res.ev_reserve_kw, first.ev_reserve_kw)
+
+
 def test_a_zero_offer_is_covered_by_units_alone(case, short_forecast, short_result):
     res, report = replan_day_ahead(
         case, short_forecast, DAY, short_result, np.zeros_like(short_result.ev_reserve_kw)

@@ -91,9 +91,12 @@ def replan_day_ahead(
         )
     if (offer > first.ev_reserve_kw + 1e-6).any():
         raise ValueError("the reserve offer exceeds the first round's R̃; offer R̂ <= R̃")
-    # An offer within the resolution of R̃ is all of it (offers come floored to the resolution;
-    # the rest of the shortfall would make the TSO start units for a few W).
-    offer = np.where(offer >= first.ev_reserve_kw - OFFER_RESOLUTION_KW, first.ev_reserve_kw, offer)
+    # An offer within two resolutions of R̃ is all of it: offers come floored to the resolution,
+    # and the float error of R̃ − floor(R̃) can exceed one (2016-12-03 under declared: one agent
+    # 1e-6 kW short, 5e-8 MW over the fleet, re-planned the day and priced FR off a degenerate
+    # optimum); the rest of such a shortfall would make the TSO start units for a few W.
+    snap_kw = 2.0 * OFFER_RESOLUTION_KW
+    offer = np.where(offer >= first.ev_reserve_kw - snap_kw, first.ev_reserve_kw, offer)
     inp = day_inputs(case, forecast, day, first.first_period)
     ev_exact, _ = ev_blocks(forecast, T, False, ev_end_at_least_initial)
     cap_mw = ev_exact.kw_to_mw * offer.sum(axis=1)
@@ -162,7 +165,7 @@ def _first_round_stands(
     return another of its solutions. The over-the-cap loop then caps R_ev exactly at the first
     round's value, and FR is priced by a dual that is not unique: on 2016-12-03 under
     ev.forecast: declared, 1,436–1,559 GBP/MW/h in 7 periods against 7–54 in the first round,
-    with no shortfall anywhere."""
+    with a shortfall of 5e-8 MW (one agent's offer floored just past the resolution)."""
     report = {
         "recommitted": False,
         "fixed_commitment_cost_gbp": first.pricing_objective_gbp,
