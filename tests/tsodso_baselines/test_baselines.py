@@ -141,3 +141,32 @@ def test_scenarios_come_from_training_days_of_the_same_kind(core_16) -> None:
     GridDay(core_16.dso.opf, np.zeros(16), cases)  # the probabilities pass GridDay's check
     june = candidate_days(dt.date(2016, 6, 1))  # a Wednesday: its neighbours' weekdays
     assert {d.month for d in june} == {5, 7} and all(d.weekday() < 5 for d in june)
+
+
+def test_with_firm_fr_the_oracle_holds_up_to_r_hat_where_it_cannot_hold_all(core_16) -> None:
+    """R̂ is planned on the declared session; an EV may not be able to hold all of it in the
+    realised one (2016-12-04 under declared made the day infeasible with R = R̂). The oracle
+    holds R̂ wherever it can and what it can elsewhere, as the environment's mapping does."""
+    import dataclasses
+
+    import cvxpy as cp
+
+    from tsodso_baselines.day_problem import EvBlock
+
+    ev = ev_day_of(core_16)
+    on = ev.plan.connected[: ev.n_ticks]
+    i = int(np.flatnonzero(on.any(0))[0])  # an EV plugged in somewhere in the window
+    too_much = np.where(on, 4.0 * ev.limits.p_max_kw[None, :], 0.0)  # > P_ceil − P_floor ≤ 2 P̄
+    firm = dataclasses.replace(ev, fr_firm_kw=too_much, fr_scheduled_kw=too_much).select([i])
+    block = EvBlock(firm)
+    prob = cp.Problem(cp.Maximize(block.value_gbp), block.constraints)
+    prob.solve(solver=cp.CLARABEL)
+    assert prob.status == "optimal"
+    held = block.r.value[on[:, i], 0]
+    assert (held <= 2.0 * ev.limits.p_max_kw[i] + 1e-6).all() and held.max() > 0
+    # A holdable R̂ is held in full: R's price makes the oracle take all of it.
+    small = np.where(on, 0.1 * ev.limits.p_max_kw[None, :], 0.0)
+    firm = dataclasses.replace(ev, fr_firm_kw=small, fr_scheduled_kw=small).select([i])
+    block = EvBlock(firm)
+    cp.Problem(cp.Maximize(block.value_gbp), block.constraints).solve(solver=cp.CLARABEL)
+    np.testing.assert_allclose(block.r.value[on[:, i], 0], small[on[:, i], i], atol=1e-5)

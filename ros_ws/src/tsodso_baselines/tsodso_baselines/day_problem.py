@@ -158,7 +158,7 @@ class EvBlock:
 
     The bounds of ``map_actions`` (``ev_agents.day_program.dispatch_constraints``: power,
     energy-backed reserve, eq. ev storage soc, the departure guarantee) with R ≤ R̃·A, plus
-    ‖(P^c − P^d, Q)‖ ≤ S̄·A (A = plugged in); with firm FR (``EvDay.fr_firm_kw``) also R = R̂.
+    ‖(P^c − P^d, Q)‖ ≤ S̄·A (A = plugged in); with firm FR (``EvDay.fr_firm_kw``) also R ≤ R̂.
     """
 
     def __init__(self, ev: EvDay) -> None:
@@ -190,8 +190,12 @@ class EvBlock:
                 axis=0,
             )
         )
-        if ev.fr_firm_kw is not None:  # firm FR: hold R̂ exactly (it is deliverable)
-            cons.append(self.r == np.minimum(ev.fr_firm_kw[window] * a, r_sched))
+        if ev.fr_firm_kw is not None:  # firm FR: hold up to R̂; R's price makes it all it can
+            # Not R = R̂: R̂ is planned on the declared session, and an EV that arrives later or
+            # stays longer than declared may not hold all of it (2016-12-04 under declared: one
+            # EV made the oracle's day infeasible). The environment's mapping holds
+            # min(R̂, P_ceil − P_floor) too.
+            cons.append(self.r <= np.minimum(ev.fr_firm_kw[window] * a, r_sched))
         cons += departures
         self.constraints = cons
         lfr = ev.fr_price_gbp_per_kw_h[window, None]
