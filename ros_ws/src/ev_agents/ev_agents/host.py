@@ -22,7 +22,7 @@ import numpy as np
 from dso_node.day import DsoDay, substation_prices
 from ev_agents.checkpoint import PolicyFileError, load_any_policy, policy_sha256
 from ev_agents.dispatch import TARGET_TOL_KWH, Dispatch, FleetDay, RewardBreakdown, reward
-from ev_agents.observation import OBS_BOUNDS, OBS_LAYOUT, OBSERVATIONS, observe
+from ev_agents.observation import OBS_LAYOUT, OBSERVATIONS, observe, unknown_features
 from ev_agents.rules import make_rule_policy
 from tsodso_core.clock import TICK_H, tick_time
 from tsodso_core.fleet import fleet_from_scenario
@@ -147,7 +147,7 @@ def load_checked_policy(
         policy = load_any_policy(path, agent_ids=agent_ids)
     except PolicyFileError as exc:
         raise PolicyRefusedError(str(exc)) from None
-    unknown = [k for k in policy.obs_layout if k not in OBS_BOUNDS]
+    unknown = unknown_features(policy.obs_layout)
     if unknown:
         raise PolicyRefusedError(
             f"{path} observes {unknown}, which this host cannot build: use a policy of one of "

@@ -88,6 +88,11 @@ OBS_BOUNDS: dict[str, tuple[float, float]] = {
 DAY_AHEAD_FEATURES = frozenset((*TIME_FEATURES, "lmp_t_gbp_per_kwh", *WINDOW_FEATURES))
 
 
+def unknown_features(layout: Sequence[str]) -> list[str]:
+    """The names of ``layout`` no host or environment can build (not in ``OBS_BOUNDS``)."""
+    return [k for k in layout if k not in OBS_BOUNDS]
+
+
 def layout_of(name: str) -> tuple[str, ...]:
     """The layout of an ``ev.observation`` name; one clear error for another name."""
     if name not in OBSERVATIONS:

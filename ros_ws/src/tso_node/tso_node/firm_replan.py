@@ -97,15 +97,15 @@ def replan_day_ahead(
     # optimum); the rest of such a shortfall would make the TSO start units for a few W.
     snap_kw = 2.0 * OFFER_RESOLUTION_KW
     offer = np.where(offer >= first.ev_reserve_kw - snap_kw, first.ev_reserve_kw, offer)
-    inp = day_inputs(case, forecast, day, first.first_period)
     ev_exact, _ = ev_blocks(forecast, T, False, ev_end_at_least_initial)
     cap_mw = ev_exact.kw_to_mw * offer.sum(axis=1)
-    counts = group_counts(case, first.commitment)
-    mip = first_round_report(first)
-    t0 = time.perf_counter()
     short = cap_mw < first.ev_reserve_mw - 1e-9  # the periods the offer leaves short
     if not short.any():
         return _first_round_stands(first, offer, cap_mw)
+    inp = day_inputs(case, forecast, day, first.first_period)
+    counts = group_counts(case, first.commitment)
+    mip = first_round_report(first)
+    t0 = time.perf_counter()
     sol = _pricing_capped_where_needed(case, inp, ev_exact, counts, cap_mw, short)
     fixed_ok = _solved(sol)
     costs = {"fixed_commitment_cost_gbp": sol["objective"] if fixed_ok else None}

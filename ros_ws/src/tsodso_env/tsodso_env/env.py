@@ -68,7 +68,13 @@ from ev_agents.dispatch import (
     reward,
 )
 from ev_agents.firm_reserve import FR_DELIVERY_MODES
-from ev_agents.observation import OBS_BOUNDS, OBS_LAYOUT, observe, scenario_layout
+from ev_agents.observation import (
+    OBS_BOUNDS,
+    OBS_LAYOUT,
+    observe,
+    scenario_layout,
+    unknown_features,
+)
 from tso_node.schedules import DayAheadProvider, DayInfeasibleError, DaySchedule
 from tsodso_core.clock import TICK_H, TICKS_PER_DAY
 from tsodso_core.fleet import Fleet, FleetConfig, FleetConfigError, fleet_from_scenario
@@ -179,7 +185,7 @@ class VectorEnvCore:
             raise EnvConfigError("kappa_gbp_per_kw_h must be a finite number >= 0")
         if substation_price not in ("tso", "scenario"):
             raise EnvConfigError("substation_price must be 'tso' (TSO LMP) or 'scenario'")
-        unknown = [k for k in obs_layout if k not in OBS_BOUNDS]
+        unknown = unknown_features(obs_layout)
         if unknown or not obs_layout:
             raise EnvConfigError(
                 f"obs_layout names unknown features {unknown}; use names of {list(OBS_BOUNDS)}"

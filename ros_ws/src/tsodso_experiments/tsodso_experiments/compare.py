@@ -78,18 +78,14 @@ def learning_folders(specs: Sequence[str]) -> list[tuple[str, Path]]:
     return out
 
 
-def collect(
-    learning: Path | str | Sequence[str] | None, evaluations: Sequence[Path]
-) -> dict[str, dict[str, Any]]:
+def collect(learning: Sequence[str], evaluations: Sequence[Path]) -> dict[str, dict[str, Any]]:
     """{method: {"seeds": {seed or name: {day: row}}}} from all input folders.
 
     ``learning``: folders of ``<algo>-seed<k>`` evaluations, each ``[LABEL=]FOLDER``; a
     labelled folder's methods are named ``<LABEL><algo>`` (e.g. ``e4m4-`` for PPO with 4
     epochs and 4 minibatches beside the one-step ``ppo``)."""
     methods: dict[str, dict[str, Any]] = {}
-    if isinstance(learning, str | Path):
-        learning = [str(learning)]
-    for label, folder in learning_folders(learning or []):
+    for label, folder in learning_folders(learning):
         if not folder.is_dir():
             raise FileNotFoundError(f"{folder} is missing: give a folder of <algo>-seed<k> runs")
         for sub in sorted(p for p in folder.iterdir() if p.is_dir()):

@@ -25,7 +25,6 @@ Units: kW per vehicle summed over the EVs (the fleet's agents), kWh per vehicle,
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import shlex
 import sys
@@ -43,6 +42,7 @@ from tsodso_core.runfolder import write_json
 from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv, VectorEnvCore
 
+from .day_figures import write_csv
 from .evaluate import EvaluationError, Method, begin_method_day, load_method, parse_eval_days
 
 ACTIONS = ("a_fr", "a_p", "a_q")
@@ -241,13 +241,6 @@ def plot(
     plt.close(fig)
 
 
-def write_csv(path: Path, rows: Sequence[dict]) -> None:
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, list(rows[0]), lineterminator="\n")
-        w.writeheader()
-        w.writerows(rows)
-
-
 def main(argv: Sequence[str] | None = None, provider: DayAheadProvider | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m tsodso_experiments.diagnostics", description=__doc__
@@ -279,8 +272,9 @@ def main(argv: Sequence[str] | None = None, provider: DayAheadProvider | None = 
     gaps["oracle"] = departures(core, theirs["energy"])
     table = action_table(runs, types)
     args.out.mkdir(parents=True, exist_ok=True)
-    write_csv(args.out / "actions.csv", table)
-    write_csv(args.out / "day.csv", day_rows(mine, theirs, types))
+    write_csv(args.out / "actions.csv", list(table[0]), table)
+    per_tick = day_rows(mine, theirs, types)
+    write_csv(args.out / "day.csv", list(per_tick[0]), per_tick)
     doc = {
         "command": "python -m tsodso_experiments.diagnostics "
         + shlex.join(sys.argv[1:] if argv is None else argv),

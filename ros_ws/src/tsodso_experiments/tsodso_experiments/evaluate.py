@@ -54,7 +54,7 @@ from tqdm import tqdm
 
 from dso_node.profiles import days_of_split
 from ev_agents.checkpoint import PolicyFileError, load_any_policy
-from ev_agents.observation import OBS_BOUNDS
+from ev_agents.observation import unknown_features
 from ev_agents.rules import RULE_POLICIES, make_rule_policy
 from lapg_trainer.rollout import ActFn, rollout
 from tso_node.frequency import simulate_schedule_period
@@ -272,7 +272,7 @@ def load_method(spec: str, core: VectorEnvCore) -> Method:
         policy = load_any_policy(path, agent_ids=core.agent_ids)
     except PolicyFileError as exc:
         raise EvaluationError(str(exc)) from None
-    unknown = [k for k in policy.obs_layout if k not in OBS_BOUNDS]
+    unknown = unknown_features(policy.obs_layout)
     if unknown:
         raise EvaluationError(
             f"{path} observes {unknown}, which the environment cannot build: use a policy of "
