@@ -1,12 +1,13 @@
-"""Choose ``ev.declarations.firm_offer_draws`` on training days (never December): firm FR under
-``ev.forecast: declared``, for each N, the periods whose delivered nadir falls below its limit,
-the reserve delivered against R̃', and the revenue of a method.
+"""Choose ``ev.firm_pool`` and ``ev.declarations.firm_offer_draws`` on training days (never
+December): firm FR under ``ev.forecast: declared``, for each pooling and N, the periods whose
+delivered nadir falls below its limit, the reserve delivered against R̃', and the revenue of a
+method.
 
-    .venv/bin/python benchmarks/firm_offer_draws.py --draws 0 5 20 --method rule:price_following \
-        --days 2016-11-02,2016-11-09,2016-11-16,2016-11-23
+    .venv/bin/python benchmarks/firm_offer_draws.py --pool ev host --draws 0 5 20 \
+        --method rule:price_following --days 2016-11-02,2016-11-09,2016-11-16,2016-11-23
 
-Prints one JSON line per N (sums over the days) and the wall time. Each N re-plans the TSO with
-its own offers (new cache entries; the first rounds are shared).
+Prints one JSON line per (pooling, N) (sums over the days) and the wall time. Each re-plans the
+TSO with its own offers (new cache entries; the first rounds are shared).
 """
 
 from __future__ import annotations
@@ -31,26 +32,30 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default=str(ROOT / "config/scenarios/ieee33_train.yaml"))
     p.add_argument("--draws", type=int, nargs="+", default=[0, 5, 20])
+    p.add_argument("--pool", nargs="+", default=["ev"], choices=["ev", "host"])
     p.add_argument("--method", default="rule:price_following")
     p.add_argument("--days", default="2016-11-02,2016-11-09,2016-11-16,2016-11-23")
     args = p.parse_args()
     warnings.filterwarnings("ignore", message="Solution may be inaccurate")
     days = [dt.date.fromisoformat(d) for d in args.days.split(",")]
-    for n in args.draws:
+    for pool, n in [(pool, n) for pool in args.pool for n in args.draws]:
         over = {
             "ev.forecast": "declared",
             "ev.fr_delivery": "firm",
+            "ev.firm_pool": pool,
             "ev.declarations.firm_offer_draws": n,
         }
         scenario = load_scenario(Path(args.scenario), over)
         env = TsoDsoEvEnv(scenario, split="train", days=days)
         core = env.core
         t0 = time.perf_counter()
-        out = {"firm_offer_draws": n, "method": args.method, "days": len(days)}
+        out = {"firm_pool": pool, "firm_offer_draws": n, "method": args.method}
+        out["days"] = len(days)
         sums: dict[str, float] = {}
         for day in days:
             row, freq = evaluate_day(core, load_method(args.method, core), day)
-            for k in ("total_gbp", "fr_revenue_gbp", "n_periods_nadir_below_limit_delivered"):
+            keys = ("total_gbp", "fr_revenue_gbp", "penalty_gbp")
+            for k in (*keys, "n_periods_nadir_below_limit_delivered"):
                 sums[k] = sums.get(k, 0.0) + float(row[k])
             sched = sum(float(f["ev_reserve_scheduled_mw"]) for f in freq)
             deliv = sum(float(f["ev_reserve_delivered_mw"]) for f in freq)
@@ -59,6 +64,10 @@ def main() -> int:
             )
             sums["reserve_delivered_mw_periods"] = (
                 sums.get("reserve_delivered_mw_periods", 0) + deliv
+            )
+            sums["nadir_delivered_min_hz"] = min(
+                sums.get("nadir_delivered_min_hz", 50.0),
+                min(float(f["nadir_delivered_hz"]) for f in freq),
             )
         out.update({k: round(v, 3) for k, v in sums.items()})
         out["wall_s"] = round(time.perf_counter() - t0, 1)

@@ -533,3 +533,46 @@ def test_a_firm_offer_over_scenario_days_holds_in_each_of_them(
     host = EvHost({**scenario, "day": day, "ev": ev}, [], "test_host")
     sched = HostSchedule(core.schedule.fr_price_gbp_per_kw_h, first)
     np.testing.assert_allclose(host.firm_offer_kw(sched), offer, rtol=0, atol=1e-6)
+
+
+def test_pooled_firm_hosts_hold_what_the_environment_holds(
+    scenario: dict, provider: DayAheadProvider
+) -> None:
+    """ev.firm_pool: host under declared with offers over scenario days: each station's host
+    offers and holds for its EVs together, the environment for the same pools; their offers
+    agree bit for bit, every tick's held FR to solver tolerance (a host's policy forward over
+    its own EVs rounds apart from the fleet's, and the pools re-plan from those energies), and
+    each pool holds its award in total."""
+    from ev_agents.firm_reserve import SLACK_KW
+    from ev_agents.host import EvHost, HostSchedule
+    from ev_agents.network import ActorCritic
+
+    ev = {**scenario["ev"], "n_ev": N_EV, "fr_delivery": "firm", "firm_pool": "host"}
+    ev.update(forecast="declared", fleet=EARLY_HOME)
+    ev["declarations"] = {**ev.get("declarations", {}), "firm_offer_draws": 2}
+    core = make_env({**scenario, "ev": ev}, provider).core
+    obs, _ = core.reset_arrays(day=DAYS[0])
+    pools = core.firm_pools()
+    assert pools is not None and len(pools) == len(scenario["dso"]["stations"])
+    live = {**scenario, "day": DAYS[0], "ev": ev}
+    first = provider.schedule(core.fleet.day_ahead(DAYS[0]), DAYS[0], N_TICKS).fr_scheduled_kw
+    sched = core.schedule
+    hosts = []
+    for s, idx in zip(scenario["dso"]["stations"], pools, strict=True):
+        h = EvHost(live, [s["name"]], f"host_{s['name']}")
+        assert list(h.idx) == list(idx)
+        offer = h.firm_offer_kw(HostSchedule(sched.fr_price_gbp_per_kw_h, first[:, idx]))
+        np.testing.assert_array_equal(offer, core.firm_offer_kw[:, idx])
+        h.set_schedule(HostSchedule(sched.fr_price_gbp_per_kw_h, sched.fr_scheduled_kw[:, idx]))
+        h.start(sched.substation_price_gbp_per_kwh)
+        hosts.append(h)
+    policy = ActorCritic(seed=13)
+    for t in range(N_TICKS):
+        held = [h.act(policy).fr_kw for h in hosts]
+        obs, _, _, info = core.step_arrays(policy.act(obs, deterministic=True))
+        for h, idx, r in zip(hosts, pools, held, strict=True):
+            np.testing.assert_allclose(r, info["dispatch"]["fr_kw"][idx], rtol=0, atol=1e-5)
+            award = sched.fr_scheduled_kw[t, idx].sum()
+            assert r.sum() >= award - len(idx) * SLACK_KW - 1e-6 or award == 0
+            res = core.last_result
+            h.settle(res.p_lmp_gbp_per_kwh, res.q_lmp_gbp_per_kvarh)

@@ -36,14 +36,21 @@ Disconnected EVs: P = Q = R = 0.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ev_agents.day_program import ENERGY_TOL_KWH
-from ev_agents.firm_reserve import FirmReserve, firm_reserve, power_bounds_kw, scenario_offer_kw
+from ev_agents.firm_reserve import (
+    FirmReserve,
+    firm_reserve,
+    pooled_firm,
+    pooled_offer_kw,
+    power_bounds_kw,
+    scenario_offer_kw,
+)
 from tsodso_core.clock import TICK_H
-from tsodso_core.fleet import DayPlan, EvLimits
+from tsodso_core.fleet import DayPlan, EvLimits, plan_known_at
 
 ACTION_DIM = 3  # [a_fr, a_p, a_q] (eq. action)
 ACTION_LOW = np.array([0.0, -1.0, -1.0])
@@ -299,6 +306,7 @@ class FleetDay:
         self.travel_unserved_kwh = np.zeros(plan.n)  # trips driven below E̲ (left short)
         self.period_h = period_h
         self.firm: FirmReserve | None = None  # set by hold_firm (firm FR, ``firm_reserve``)
+        self._pooled: _PooledHold | None = None  # hold_firm with pools (ev.firm_pool: host)
         self.tick = 0
         self.energy_kwh = plan.e_init_kwh.astype(float).copy()
         self.energy_at_departure_kwh = np.full(plan.n, np.nan)
@@ -346,13 +354,23 @@ class FleetDay:
         )
 
     def firm_offer_kw(
-        self, fr_first_kw: np.ndarray, n_ticks: int, scenarios: Sequence[DayPlan] = ()
+        self,
+        fr_first_kw: np.ndarray,
+        n_ticks: int,
+        scenarios: Sequence[DayPlan] = (),
+        pools: Sequence[np.ndarray] | None = None,
     ) -> np.ndarray:
         """Firm FR: what the EVs offer the TSO for a first round R̃ (n_ticks, n), from the
         current tick: ``FirmReserve.offer_kw`` of their declared day, or (``scenarios``, other
         days the EVs could have: ``Fleet.scenario_days``) the least of it over the declared day
-        and every scenario, so that the offer holds however the day goes among them."""
+        and every scenario, so that the offer holds however the day goes among them.
+
+        ``pools`` (index arrays partitioning the EVs; ``ev.firm_pool: host``): each pool offers
+        the least total it can hold over those days instead (``firm_reserve.pooled_offer_kw``).
+        """
         self._check_running()
+        if pools is not None:
+            return self._pooled_offer_kw(fr_first_kw, n_ticks, scenarios, pools)
         offer = self.firm_plan(fr_first_kw, n_ticks).offer_kw(fr_first_kw)
         for plan in scenarios:
             if plan.n != self.limits.n:
@@ -369,15 +387,114 @@ class FleetDay:
             offer = np.minimum(offer, could)
         return offer
 
-    def hold_firm(self, fr_scheduled_kw: np.ndarray, n_ticks: int) -> FirmReserve:
-        """Firm FR from the current tick on: :meth:`firm_plan` of R̃, then held."""
-        self.firm = self.firm_plan(fr_scheduled_kw, n_ticks)
-        return self.firm
+    def _pooled_offer_kw(
+        self,
+        fr_first_kw: np.ndarray,
+        n_ticks: int,
+        scenarios: Sequence[DayPlan],
+        pools: Sequence[np.ndarray],
+    ) -> np.ndarray:
+        n_ticks = min(n_ticks, self.plan.n_ticks)
+        r_first = np.asarray(fr_first_kw, dtype=float)[:n_ticks]
+        offer = np.zeros((n_ticks, self.limits.n))
+        for idx in _check_pools(pools, self.limits.n):
+            plans = [d.select(idx) for d in (self.declared, *scenarios)]
+            offer[:, idx] = pooled_offer_kw(
+                self.limits.select(idx),
+                plans,
+                r_first[:, idx],
+                self.tick,
+                self.energy_kwh[idx],
+                n_ticks,
+                self.period_h,
+            )
+        return offer
+
+    def hold_firm(
+        self,
+        fr_scheduled_kw: np.ndarray,
+        n_ticks: int,
+        pools: Sequence[np.ndarray] | None = None,
+        home: np.ndarray | None = None,
+    ) -> FirmReserve | None:
+        """Firm FR from the current tick on: :meth:`firm_plan` of R̃, then held.
+
+        With ``pools`` (``ev.firm_pool: host``; ``home``: bool (n,), the EVs of home stations)
+        each pool holds the total R̃ of its EVs instead: the EVs plugged in share it
+        (``firm_reserve.pooled_firm`` on the day as known, ``plan_known_at``), planned at the
+        first dispatch and again whenever what is known of the day changes or an EV's energy
+        leaves its corridor. Returns the per-EV plan (None with pools: it is made per tick).
+        """
+        if pools is None:
+            self._pooled = None
+            self.firm = self.firm_plan(fr_scheduled_kw, n_ticks)
+            return self.firm
+        self._check_running()
+        if home is None or np.asarray(home).shape != (self.limits.n,):
+            raise ValueError(f"pooled firm FR needs home, a bool mask of the {self.limits.n} EVs")
+        n_ticks = min(n_ticks, self.plan.n_ticks)
+        r = np.maximum(np.asarray(fr_scheduled_kw, dtype=float)[:n_ticks], 0.0)
+        pools = _check_pools(pools, self.limits.n)
+        award = np.stack([r[:, idx].sum(axis=1) for idx in pools], axis=1)
+        self._pooled = _PooledHold(pools, award, np.asarray(home, dtype=bool), n_ticks)
+        self.firm = None
+        return None
+
+    @property
+    def firm_replans(self) -> int:
+        """How many times pooled firm FR re-dispatched a pool's award today (0 without pools)."""
+        return 0 if self._pooled is None else self._pooled.replans
+
+    def _refresh_pooled(self) -> None:
+        """Re-plan every pool whose known day changed or whose EVs left their corridors."""
+        hold = self._pooled
+        assert hold is not None
+        t = self.tick
+        if t >= hold.n_ticks:
+            self.firm = None
+            return
+        changed = False
+        for k, idx in enumerate(hold.pools):
+            known = plan_known_at(
+                self.plan.select(idx), self.declared.select(idx), t, hold.home[idx]
+            )
+            plan = hold.plans[k]
+            firm = hold.firms[k]
+            if plan is not None and firm is not None and _same_from(plan, known, t):
+                conn = self.plan.connected[t, idx]
+                lo, hi = firm.e_lo_kwh[t], firm.e_hi_kwh[t]
+                e = self.energy_kwh[idx]
+                out = conn & ((e < lo - ENERGY_TOL_KWH) | (e > hi + ENERGY_TOL_KWH))
+                if not out.any():
+                    continue
+            hold.firms[k] = pooled_firm(
+                self.limits.select(idx),
+                known,
+                hold.award_kw[:, k],
+                t,
+                self.energy_kwh[idx],
+                hold.n_ticks,
+                self.period_h,
+            )
+            hold.plans[k] = known
+            hold.replans += 1
+            changed = True
+        if changed or self.firm is None:
+            n = self.limits.n
+            r = np.zeros((hold.n_ticks, n))
+            lo = np.tile(self.limits.e_min_kwh.astype(float), (hold.n_ticks + 1, 1))
+            hi = np.tile(self.limits.e_max_kwh.astype(float), (hold.n_ticks + 1, 1))
+            for idx, firm in zip(hold.pools, hold.firms, strict=True):
+                r[:, idx], lo[:, idx], hi[:, idx] = firm.reserve_kw, firm.e_lo_kwh, firm.e_hi_kwh
+            self.firm = FirmReserve(t, r, lo, hi)
 
     def dispatch(self, actions: np.ndarray, fr_scheduled_kw: np.ndarray | float) -> Dispatch:
-        """Map the actions of the current tick (no state change)."""
+        """Map the actions of the current tick (no state change but, with pooled firm FR, the
+        re-plan of a pool the tick's news calls for: mapping again gives the same dispatch)."""
         self._check_running()
         t = self.tick
+        if self._pooled is not None:
+            self._refresh_pooled()
         firm = None
         if self.firm is not None and t < self.firm.reserve_kw.shape[0]:
             firm = self.firm.next_bounds(t)
@@ -432,3 +549,39 @@ class FleetDay:
         """Fraction of today's departures so far that met their energy target."""
         m = self.departed()
         return user_satisfaction(self.energy_at_departure_kwh[m], self.plan.departure_target_kwh[m])
+
+
+@dataclass
+class _PooledHold:
+    """Pooled firm FR of a FleetDay: the pools, their awards and each pool's current plan."""
+
+    pools: list[np.ndarray]
+    award_kw: np.ndarray  # (n_ticks, n_pools): each pool's total R̃'
+    home: np.ndarray  # bool (n,)
+    n_ticks: int
+    firms: list[FirmReserve | None] = field(default_factory=list)  # each pool's plan
+    plans: list[DayPlan | None] = field(default_factory=list)  # the known day it was made on
+    replans: int = 0
+
+    def __post_init__(self) -> None:
+        self.firms = [None] * len(self.pools)
+        self.plans = [None] * len(self.pools)
+
+
+def _check_pools(pools: Sequence[np.ndarray], n: int) -> list[np.ndarray]:
+    """The pools as sorted int arrays; they must partition the n EVs."""
+    out = [np.sort(np.asarray(p, dtype=int)) for p in pools]
+    flat = np.concatenate(out) if out else np.zeros(0, dtype=int)
+    if flat.size != n or not np.array_equal(np.sort(flat), np.arange(n)):
+        raise ValueError(f"firm FR pools must partition the {n} EVs (each in exactly one pool)")
+    return out
+
+
+def _same_from(a: DayPlan, b: DayPlan, t: int) -> bool:
+    """Do two plans of the same EVs agree on everything from tick ``t`` on?"""
+    return (
+        np.array_equal(a.connected[t:], b.connected[t:])
+        and np.array_equal(a.travel_energy_kwh[t:], b.travel_energy_kwh[t:])
+        and np.array_equal(a.ticks_to_departure[t:], b.ticks_to_departure[t:])
+        and np.array_equal(a.pending_target_kwh[t:], b.pending_target_kwh[t:])
+    )

@@ -22,6 +22,7 @@ reserve an obligation instead (``ev.fr_delivery: firm``), as a balancing-service
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +51,9 @@ MILP_GAP = 1e-3
 MILP_TIME_LIMIT_S = 2.0
 
 FR_DELIVERY_MODES = ("priced", "firm")
+#: who holds a firm award (``ev.firm_pool``): each EV its own R̃' ("ev"), or each EV host the
+#: total of its EVs, re-dispatched among those plugged in ("host", :func:`pooled_firm`)
+FIRM_POOLS = ("ev", "host")
 
 #: the price of a kWh of trip the battery cannot give in a scenario day (per kWh, against 1 per
 #: kW of reserve and tick): far above any reserve it could buy, so no trip is stranded for it
@@ -93,14 +97,18 @@ def _max_reserve(
     exact: bool,
     discharge_price: float | None = None,
     strand_trips: bool = False,
+    pool_cap_kw: np.ndarray | None = None,
+    slack_kw: float = SLACK_KW,
 ) -> np.ndarray:
-    """max Σ R ≤ ``r_cap_kw`` (T, n) over the ticks from ``start_tick``, under the dispatch bounds.
+    """max Σ R ≤ ``r_cap_kw`` (T, n) over the ticks from ``start_tick``, under the dispatch bounds;
+    less ``slack_kw`` per EV and tick.
 
     ``exact``: a binary per tick forbids simultaneous charge and discharge (SCIP); without it
     (Clarabel LP) the optimum may "burn" energy that way, which no net power P can do, and so
     overstate the reserve a full battery can hold. ``strand_trips``: trip energy the battery
     cannot give is driven on another source at STRANDED_PRICE per kWh (a day the EVs could have,
-    not their declared one, may hold such trips).
+    not their declared one, may hold such trips). ``pool_cap_kw`` (T,): the EVs together hold
+    at most this per tick (a pooled award, :func:`pooled_reserve_kw`).
     """
     import cvxpy as cp  # here, so that mapping actions does not load the solver
 
@@ -119,6 +127,8 @@ def _max_reserve(
         z = cp.Variable((T, n), boolean=True)  # 1: charging
         cons += [pc <= cp.multiply(pmax, z), pd <= cp.multiply(pmax, 1 - z)]
     cons += departures
+    if pool_cap_kw is not None:
+        cons.append(cp.sum(r, axis=1) <= np.asarray(pool_cap_kw, dtype=float))
     price_d = DISCHARGE_PRICE if discharge_price is None else discharge_price
     objective = cp.sum(r) - THROUGHPUT_PRICE * cp.sum(pc) - price_d * cp.sum(pd)
     if stranded is not None:
@@ -137,7 +147,7 @@ def _max_reserve(
             "its departure targets from these energies (it should by construction; check the "
             "state)"
         )
-    return np.clip(r.value - SLACK_KW, 0.0, r_cap_kw)
+    return np.clip(r.value - slack_kw, 0.0, r_cap_kw)
 
 
 def _outside_corridor(
@@ -337,3 +347,147 @@ def power_bounds_kw(
         return np.where(gain_kwh >= 0.0, gain_kwh / (eta * period_h), gain_kwh * eta / period_h)
 
     return inverse(e_next_lo_kwh - energy_kwh), inverse(e_next_hi_kwh - energy_kwh)
+
+
+# ---------------------------------------------------------------- pooled firm FR (ev.firm_pool)
+# An EV host answers to the TSO for its EVs together: what matters to eq. tso nadir is the
+# fleet's reserve, not which EV holds it. So a host offers the least total its EVs can hold over
+# the day as declared and as it could go (``pooled_offer_kw``), and in real time its EVs
+# plugged in hold the host's award between them (``pooled_firm``), re-dispatched whenever the
+# day departs from what was known (``dispatch.FleetDay``): an EV that does not come, or leaves
+# early, is covered by the headroom of the others.
+
+
+def _physical_cap_kw(limits: EvLimits, plan: DayPlan, start_tick: int, n_ticks: int) -> np.ndarray:
+    """2P̄·A from ``start_tick`` (T, n): the most reserve an EV can hold (R ≤ P_ceil − P_floor)."""
+    return 2.0 * limits.p_max_kw[None, :] * plan.connected[start_tick:n_ticks]
+
+
+def _corridor_misses(
+    lo: np.ndarray, hi: np.ndarray, energy_kwh: np.ndarray, start_tick: int
+) -> np.ndarray:
+    """Bool (n,): EVs whose corridor is empty from ``start_tick`` or who start outside it."""
+    e = np.asarray(energy_kwh, dtype=float)
+    empty = (lo[start_tick:] > hi[start_tick:] + ENERGY_TOL_KWH).any(axis=0)
+    return empty | (e < lo[start_tick] - ENERGY_TOL_KWH) | (e > hi[start_tick] + ENERGY_TOL_KWH)
+
+
+def pooled_reserve_kw(
+    limits: EvLimits,
+    plan: DayPlan,
+    pool_cap_kw: np.ndarray,
+    start_tick: int,
+    energy_kwh: np.ndarray,
+    n_ticks: int,
+    period_h: float = TICK_H,
+    strand_trips: bool = False,
+    exact: bool = True,
+    slack_kw: float = SLACK_KW,
+) -> np.ndarray:
+    """R (n_ticks, n): the most reserve the EVs of one pool hold together on ``plan``, with
+    Σ_i R_i,t ≤ ``pool_cap_kw[t]`` (n_ticks,), from ``start_tick`` on (rows before are 0).
+
+    One LP over the pool under the bounds of ``map_actions`` (any EV may hold up to 2P̄); with
+    ``exact``, an EV whose share needs simultaneous charge and discharge is solved again alone
+    with charge and discharge exclusive (a small MILP) and its share as its cap, as
+    :func:`deliverable_reserve_kw` does. ``slack_kw`` is taken off every share (SLACK_KW).
+    """
+    n = limits.n
+    out = np.zeros((n_ticks, n))
+    cap = np.maximum(np.asarray(pool_cap_kw, dtype=float)[start_tick:n_ticks], 0.0)
+    if n == 0 or start_tick >= n_ticks or not (cap > 0).any():
+        return out
+    sl = slice(start_tick, n_ticks)
+    e = np.asarray(energy_kwh, dtype=float)
+    phys = _physical_cap_kw(limits, plan, start_tick, n_ticks)
+    raw = _max_reserve(
+        limits, plan, phys, start_tick, e, period_h, False, None, strand_trips, cap, 0.0
+    )
+    out[sl] = np.maximum(raw - slack_kw, 0.0)
+    if exact:
+        lo, hi = energy_corridor(limits, plan, out, start_tick, n_ticks, period_h)
+        for i in np.flatnonzero(_corridor_misses(lo, hi, e, start_tick)):
+            out[sl, i] = _max_reserve(
+                limits.select([i]),
+                plan.select([i]),
+                raw[:, [i]],
+                start_tick,
+                e[[i]],
+                period_h,
+                True,
+                None,
+                strand_trips,
+                None,
+                slack_kw,
+            )[:, 0]
+    return out
+
+
+def pooled_firm(
+    limits: EvLimits,
+    plan: DayPlan,
+    pool_cap_kw: np.ndarray,
+    start_tick: int,
+    energy_kwh: np.ndarray,
+    n_ticks: int,
+    period_h: float = TICK_H,
+) -> FirmReserve:
+    """The firm plan of one pool holding ``pool_cap_kw`` (n_ticks,) together from ``start_tick``
+    on ``plan``, the day as known now (``tsodso_core.fleet.plan_known_at``): each EV's share
+    (:func:`pooled_reserve_kw`, stranded trips allowed, since what is known of a day that
+    deviates may hold a trip its battery cannot give) and its corridor. An EV that cannot hold
+    its share from where it is holds none, and has no corridor."""
+    e = np.asarray(energy_kwh, dtype=float)
+    r = pooled_reserve_kw(limits, plan, pool_cap_kw, start_tick, e, n_ticks, period_h, True)
+    lo, hi = energy_corridor(limits, plan, r, start_tick, n_ticks, period_h)
+    bad = _corridor_misses(lo, hi, e, start_tick)
+    if bad.any():
+        r[:, bad] = 0.0
+        lo[:, bad] = limits.e_min_kwh[bad]
+        hi[:, bad] = limits.e_max_kwh[bad]
+    return FirmReserve(start_tick, r, lo, hi)
+
+
+def pooled_offer_kw(
+    limits: EvLimits,
+    plans: Sequence[DayPlan],
+    fr_first_kw: np.ndarray,
+    start_tick: int,
+    energy_kwh: np.ndarray,
+    n_ticks: int,
+    period_h: float = TICK_H,
+) -> np.ndarray:
+    """One pool's offer (n_ticks, n) for a first round R̃ (n_ticks, n): the least total it can
+    hold of Σ_i R̃_i,t over ``plans`` (the declared day first, held exactly; then the days it
+    could have, ``Fleet.scenario_days``, stranded trips allowed), split among its EVs in
+    proportion to R̃ (so each EV's offer is at most its R̃; the TSO caps only the fleet's
+    total, ``tso_node.firm_replan``); 0 before ``start_tick``."""
+    r_sched = np.asarray(fr_first_kw, dtype=float)[:n_ticks]
+    if r_sched.shape != (n_ticks, limits.n):
+        raise ValueError(
+            f"fr_first_kw must have shape ({n_ticks}, {limits.n}), got {r_sched.shape}"
+        )
+    r_sched = np.maximum(r_sched, 0.0)
+    cap = r_sched.sum(axis=1)
+    cap[:start_tick] = 0.0
+    total = cap.copy()
+    e = np.asarray(energy_kwh, dtype=float)
+    for k, plan in enumerate(plans):
+        if plan.n != limits.n:
+            raise ValueError(f"a scenario has {plan.n} EVs, the pool {limits.n}")
+        held = pooled_reserve_kw(
+            limits,
+            plan,
+            cap,
+            start_tick,
+            e,
+            min(n_ticks, plan.n_ticks),
+            period_h,
+            strand_trips=k > 0,
+            exact=k == 0,
+            slack_kw=0.0,
+        )
+        total[: held.shape[0]] = np.minimum(total[: held.shape[0]], held.sum(axis=1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.where(cap > 0, np.minimum(total / cap, 1.0), 0.0)
+    return r_sched * share[:, None]

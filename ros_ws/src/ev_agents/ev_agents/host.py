@@ -25,8 +25,8 @@ from ev_agents.dispatch import TARGET_TOL_KWH, Dispatch, FleetDay, RewardBreakdo
 from ev_agents.observation import OBS_LAYOUT, OBSERVATIONS, observe, unknown_features
 from ev_agents.rules import make_rule_policy
 from tsodso_core.clock import TICK_H, tick_time
-from tsodso_core.fleet import fleet_from_scenario
-from tsodso_core.scenario import firm_fr
+from tsodso_core.fleet import HOME, fleet_from_scenario
+from tsodso_core.scenario import firm_fr, firm_pooled
 
 RULE_PREFIX = "rule:"
 EV_COLUMNS = (
@@ -210,13 +210,20 @@ class EvHost:
         (nothing is held yet)."""
         r_first = first_round.fr_scheduled_kw
         scenarios = [d.select(self.idx) for d in self._fleet.firm_offer_days(self.day)]
-        return self.fleet_day.firm_offer_kw(r_first, self.n_ticks, scenarios)
+        return self.fleet_day.firm_offer_kw(r_first, self.n_ticks, scenarios, self._firm_pools())
+
+    def _firm_pools(self) -> list[np.ndarray] | None:
+        """``ev.firm_pool: host``: this host answers for all its EVs together; None: per EV."""
+        return [np.arange(self.n)] if firm_pooled(self.scenario) else None
 
     def set_schedule(self, schedule: HostSchedule) -> None:
         """Take the TSO's day-ahead signals; with ``ev.fr_delivery: firm`` hold R̃ from now on."""
         self.schedule = schedule
         if firm_fr(self.scenario) and not self.fleet_day.done:
-            self.fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks)
+            home = self._fleet.station_type[self.idx] == HOME
+            self.fleet_day.hold_firm(
+                schedule.fr_scheduled_kw, self.n_ticks, self._firm_pools(), home
+            )
 
     @property
     def tick(self) -> int:

@@ -121,6 +121,15 @@ SCHEMA: dict[str, Field] = {
             default="priced",
             choices=("priced", "firm"),
         ),
+        firm_pool=Field(
+            str,
+            "firm FR: who answers for an award: ev (each EV its own R̃', offered and held per "
+            "EV) or host (each EV host its EVs' total: it offers the least total they can hold "
+            "over the declared day and the firm_offer_draws, and its EVs plugged in share the "
+            "award, re-dispatched whenever the day departs from what was known)",
+            default="ev",
+            choices=("ev", "host"),
+        ),
         forecast=Field(
             str,
             "what day-ahead planners know of tomorrow's EVs: declared (each driver's declared "
@@ -527,6 +536,11 @@ def _set_dotted(raw: Any, dotted: str, value: Any, source: str) -> None:
 def firm_fr(scenario: Mapping[str, Any]) -> bool:
     """Does the scenario hold FR firm (``ev.fr_delivery: firm``; the default is ``priced``)?"""
     return (scenario.get("ev") or {}).get("fr_delivery", "priced") == "firm"
+
+
+def firm_pooled(scenario: Mapping[str, Any]) -> bool:
+    """Does each EV host answer for its EVs' firm FR together (``ev.firm_pool: host``)?"""
+    return firm_fr(scenario) and (scenario.get("ev") or {}).get("firm_pool", "ev") == "host"
 
 
 def dump_scenario(resolved: Mapping[str, Any]) -> str:

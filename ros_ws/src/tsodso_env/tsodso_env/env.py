@@ -77,7 +77,8 @@ from ev_agents.observation import (
 )
 from tso_node.schedules import DayAheadProvider, DayInfeasibleError, DaySchedule
 from tsodso_core.clock import TICK_H, TICKS_PER_DAY
-from tsodso_core.fleet import Fleet, FleetConfig, FleetConfigError, fleet_from_scenario
+from tsodso_core.fleet import HOME, Fleet, FleetConfig, FleetConfigError, fleet_from_scenario
+from tsodso_core.scenario import firm_pooled
 
 Split = Literal["train", "test"]
 REWARD_PARTS = ("fr_revenue_gbp", "penalty_gbp", "p_cost_gbp", "q_revenue_gbp")
@@ -300,6 +301,19 @@ class VectorEnvCore:
             self.provider.schedule(self.fleet.day_ahead(d), d, self.n_ticks)
         return self.provider.n_solves - before
 
+    def firm_pools(self) -> list[np.ndarray] | None:
+        """The EVs each EV host answers for together under ``ev.firm_pool: host`` (the hosts
+        of ``ev.hosts``: a station group each, or one EV each); None: per EV."""
+        if not firm_pooled(self.scenario):
+            return None
+        if (self.scenario.get("ev") or {}).get("hosts", "per_station") == "per_ev":
+            return [np.array([i]) for i in range(self.fleet.n)]
+        return [
+            np.flatnonzero(self.fleet.station_index == k)
+            for k in range(len(self.fleet.stations))
+            if (self.fleet.station_index == k).any()
+        ]
+
     # ---------------------------------------------------------------- reset
     def reset_arrays(
         self, seed: int | None = None, day: dt.date | str | None = None
@@ -323,10 +337,13 @@ class VectorEnvCore:
         fleet_day = FleetDay(self.fleet.limits, plan, declared=self.fleet.declared_day(day))
         if self.fr_delivery == "firm":  # the EVs offer, the TSO re-plans, the EVs hold that
             r_first = schedule.fr_scheduled_kw
-            offer = fleet_day.firm_offer_kw(r_first, self.n_ticks, self.fleet.firm_offer_days(day))
+            pools = self.firm_pools()
+            draws = self.fleet.firm_offer_days(day)
+            offer = fleet_day.firm_offer_kw(r_first, self.n_ticks, draws, pools)
             forecast = self.fleet.day_ahead(day)
             schedule = self.provider.replanned_schedule(forecast, day, offer, self.n_ticks)
-            fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks)
+            home = self.fleet.station_type == HOME
+            fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks, pools, home)
             self.firm_offer_kw = offer
         dso = DsoDay({**self.scenario, "day": day})
         price = None
