@@ -170,3 +170,35 @@ def test_with_firm_fr_the_oracle_holds_up_to_r_hat_where_it_cannot_hold_all(core
     block = EvBlock(firm)
     cp.Problem(cp.Maximize(block.value_gbp), block.constraints).solve(solver=cp.CLARABEL)
     np.testing.assert_allclose(block.r.value[on[:, i], 0], small[on[:, i], i], atol=1e-5)
+
+
+def test_with_pooled_firm_fr_the_oracle_holds_the_pools_award_between_its_evs(core_16) -> None:
+    """ev.firm_pool: host: a pool's EVs hold its award together. The EV whose R̃ it is stays
+    away; held per EV, nobody holds it, pooled, the other EV of the pool holds all of it (the
+    per-EV cap R ≤ R̃·A is gone, the pool's Σ R ≤ award binds instead)."""
+    import dataclasses
+
+    import cvxpy as cp
+
+    from tsodso_baselines.day_problem import EvBlock
+
+    ev = ev_day_of(core_16)
+    on = ev.plan.connected[: ev.n_ticks]
+    both = np.flatnonzero(on.all(axis=0))[:2]  # two EVs plugged in all window
+    assert both.size == 2
+    r = np.zeros_like(ev.fr_scheduled_kw)
+    r[: ev.n_ticks, both[0]] = 0.2 * ev.limits.p_max_kw[both[0]]
+    conn = ev.plan.connected.copy()
+    conn[:, both[0]] = False  # the EV with the R̃ does not come
+    away = dataclasses.replace(ev, plan=dataclasses.replace(ev.plan, connected=conn))
+    award = r[:, both].sum(axis=1, keepdims=True)
+    pooled = dataclasses.replace(
+        away, fr_scheduled_kw=r, fr_pool_of=np.zeros(ev.n, dtype=int), fr_pool_award_kw=award
+    ).select(both)
+    block = EvBlock(pooled)
+    cp.Problem(cp.Maximize(block.value_gbp), block.constraints).solve(solver=cp.CLARABEL)
+    np.testing.assert_allclose(block.r.value[:, 0], 0.0, atol=1e-6)
+    np.testing.assert_allclose(block.r.value[:, 1], award[: ev.n_ticks, 0], atol=1e-5)
+    per_ev = EvBlock(dataclasses.replace(away, fr_scheduled_kw=r).select(both))
+    cp.Problem(cp.Maximize(per_ev.value_gbp), per_ev.constraints).solve(solver=cp.CLARABEL)
+    np.testing.assert_allclose(per_ev.r.value, 0.0, atol=1e-6)

@@ -440,6 +440,17 @@ class FleetDay:
         self.firm = None
         return None
 
+    def pooled_award(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Pooled firm FR: (pool of each EV (n,), each pool's award (n_ticks, n_pools) kW);
+        None when FR is held per EV or priced."""
+        hold = self._pooled
+        if hold is None:
+            return None
+        pool_of = np.zeros(self.limits.n, dtype=int)
+        for k, idx in enumerate(hold.pools):
+            pool_of[idx] = k
+        return pool_of, hold.award_kw.copy()
+
     @property
     def firm_replans(self) -> int:
         """How many times pooled firm FR re-dispatched a pool's award today (0 without pools)."""

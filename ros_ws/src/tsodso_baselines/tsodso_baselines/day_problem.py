@@ -67,6 +67,10 @@ class EvDay:
     #: price of trip energy a battery cannot give (an EV that left short, ev.forecast:
     #: declared), GBP/kWh; None: no such energy (every trip is driven on the battery)
     stranded_gbp_per_kwh: float | None = None
+    #: pooled firm FR (``ev.firm_pool: host``): the pool of each EV (n,) and each pool's award
+    #: (T, n_pools), kW, which its EVs hold together (instead of R̂ per EV); None: per EV
+    fr_pool_of: np.ndarray | None = None
+    fr_pool_award_kw: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -92,6 +96,8 @@ class EvDay:
             self.start_tick,
             None if self.energy_kwh is None else self.energy_kwh[idx],
             self.stranded_gbp_per_kwh,
+            None if self.fr_pool_of is None else self.fr_pool_of[idx],
+            self.fr_pool_award_kw,
         )
 
 
@@ -158,7 +164,10 @@ class EvBlock:
 
     The bounds of ``map_actions`` (``ev_agents.day_program.dispatch_constraints``: power,
     energy-backed reserve, eq. ev storage soc, the departure guarantee) with R ≤ R̃·A, plus
-    ‖(P^c − P^d, Q)‖ ≤ S̄·A (A = plugged in); with firm FR (``EvDay.fr_firm_kw``) also R ≤ R̂.
+    ‖(P^c − P^d, Q)‖ ≤ S̄·A (A = plugged in); with firm FR (``EvDay.fr_firm_kw``) also R ≤ R̂;
+    with pooled firm FR (``EvDay.fr_pool_award_kw``) R ≤ 2P̄·A per EV and Σ R ≤ the award per
+    pool and tick instead of R ≤ R̃·A (a pool's EVs may hold one another's share). A block
+    must hold whole pools (an ADMM group of a station is one).
     """
 
     def __init__(self, ev: EvDay) -> None:
@@ -176,13 +185,20 @@ class EvBlock:
         self.e = cp.Variable((T + 1, n))
         p = self.pc - self.pd
         r_sched = ev.fr_scheduled_kw[window] * a
+        pooled = ev.fr_pool_award_kw is not None and ev.fr_pool_of is not None
+        r_cap = 2.0 * lim.p_max_kw[None, :] * a if pooled else r_sched
         energy = plan.e_init_kwh if ev.energy_kwh is None else ev.energy_kwh
         self.stranded = (
             None if ev.stranded_gbp_per_kwh is None else cp.Variable((T, n), nonneg=True)
         )
         cons, departures = dispatch_constraints(
-            self.pc, self.pd, self.r, self.e, lim, plan, r_sched, t0, energy, dt, self.stranded
+            self.pc, self.pd, self.r, self.e, lim, plan, r_cap, t0, energy, dt, self.stranded
         )
+        if pooled:
+            award = np.asarray(ev.fr_pool_award_kw, dtype=float)[window]
+            for k in np.unique(ev.fr_pool_of):
+                cols = np.flatnonzero(ev.fr_pool_of == k)
+                cons.append(cp.sum(self.r[:, cols], axis=1) <= award[:, k])
         cons.append(
             cp.SOC(
                 cp.vec(smax[None, :] * a, order="C"),

@@ -39,6 +39,8 @@ def ev_day_of(core: VectorEnvCore, declared: bool = False) -> EvDay:
     planner knows; the same day under ev.forecast: perfect)."""
     if core.fleet_day is None or core.schedule is None:
         raise RuntimeError("reset the environment to the day first")
+    pooled = core.fleet_day.pooled_award()
+    firm = core.fleet_day.firm
     return EvDay(
         limits=core.fleet.limits,
         plan=core.fleet_day.declared if declared else core.fleet_day.plan,
@@ -47,8 +49,10 @@ def ev_day_of(core: VectorEnvCore, declared: bool = False) -> EvDay:
         kappa_gbp_per_kw_h=core.kappa_gbp_per_kw_h,
         bus_index=core.bus_index,
         n_ticks=core.n_ticks,
-        fr_firm_kw=None if core.fleet_day.firm is None else core.fleet_day.firm.reserve_kw,
+        fr_firm_kw=None if firm is None or pooled is not None else firm.reserve_kw,
         stranded_gbp_per_kwh=None if core.fleet.uncertainty is None else STRANDED_GBP_PER_KWH,
+        fr_pool_of=None if pooled is None else pooled[0],
+        fr_pool_award_kw=None if pooled is None else pooled[1],
     )
 
 
