@@ -202,3 +202,29 @@ def test_with_pooled_firm_fr_the_oracle_holds_the_pools_award_between_its_evs(co
     per_ev = EvBlock(dataclasses.replace(away, fr_scheduled_kw=r).select(both))
     cp.Problem(cp.Maximize(per_ev.value_gbp), per_ev.constraints).solve(solver=cp.CLARABEL)
     np.testing.assert_allclose(per_ev.r.value, 0.0, atol=1e-6)
+
+
+def test_under_pooled_firm_fr_the_oracle_holds_its_own_share_of_each_award(provider) -> None:
+    """ev.firm_pool: host (declared, the default forecast): the oracle's program shares each
+    pool's award between its EVs, and the EVs then hold exactly that share (less the solver
+    margin), not the pools' own re-plans: the FR it delivers is the FR it planned."""
+    from ev_agents.firm_reserve import SLACK_KW
+
+    over = {**OVERRIDES, "ev.fr_delivery": "firm", "ev.firm_pool": "host"}
+    core = TsoDsoEvEnv(
+        load_scenario(SCENARIO, over), provider=provider, split="test", days=[DAY]
+    ).core
+    method = load_method("oracle", core)
+    core.reset_arrays(day=DAY)
+    pool_of, award = core.fleet_day.pooled_award()
+    method.begin_day(core)
+    plan = solve_centralised(ev_day_of(core), grid_day_of(core))
+    assert core.fleet_day.firm_replans == 0
+    for t in range(core.n_ticks):
+        _, _, _, info = core.step_arrays(method.act(None))
+        fr = info["dispatch"]["fr_kw"]
+        want = np.maximum(plan.schedule.fr_kw[t] - SLACK_KW, 0.0)
+        np.testing.assert_allclose(fr, want, atol=1e-4)
+        for k in range(award.shape[1]):
+            assert fr[pool_of == k].sum() <= award[t, k] + 1e-6
+    assert core.fleet_day.firm_replans == 0

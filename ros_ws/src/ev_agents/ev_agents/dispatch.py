@@ -42,8 +42,10 @@ import numpy as np
 
 from ev_agents.day_program import ENERGY_TOL_KWH
 from ev_agents.firm_reserve import (
+    SLACK_KW,
     FirmReserve,
     firm_reserve,
+    held_firm,
     pooled_firm,
     pooled_offer_kw,
     power_bounds_kw,
@@ -440,6 +442,23 @@ class FleetDay:
         self.firm = None
         return None
 
+    def hold_planned(self, reserve_kw: np.ndarray) -> FirmReserve:
+        """Pooled firm FR shared as a planner that knows the realised day (the oracle) shares
+        each pool's award: its schedule R (n_ticks, n) less SLACK_KW, with its corridor on the
+        real day, from the current tick, and no re-plans (nothing new can be learnt)."""
+        hold = self._pooled
+        if hold is None:
+            raise RuntimeError("hold_planned is for pooled firm FR: call hold_firm with pools")
+        n_ticks = hold.n_ticks
+        r = np.maximum(np.asarray(reserve_kw, dtype=float)[:n_ticks] - SLACK_KW, 0.0)
+        r = r * self.plan.connected[:n_ticks]
+        r[: self.tick] = 0.0
+        self.firm = held_firm(
+            self.limits, self.plan, r, self.tick, self.energy_kwh, n_ticks, self.period_h
+        )
+        hold.planned = True
+        return self.firm
+
     def pooled_award(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Pooled firm FR: (pool of each EV (n,), each pool's award (n_ticks, n_pools) kW);
         None when FR is held per EV or priced."""
@@ -461,6 +480,8 @@ class FleetDay:
         hold = self._pooled
         assert hold is not None
         t = self.tick
+        if hold.planned:
+            return
         if t >= hold.n_ticks:
             self.firm = None
             return
@@ -573,6 +594,7 @@ class _PooledHold:
     firms: list[FirmReserve | None] = field(default_factory=list)  # each pool's plan
     plans: list[DayPlan | None] = field(default_factory=list)  # the known day it was made on
     replans: int = 0
+    planned: bool = False  # shared by a planner that knows the day (``hold_planned``)
 
     def __post_init__(self) -> None:
         self.firms = [None] * len(self.pools)

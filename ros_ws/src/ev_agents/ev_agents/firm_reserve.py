@@ -439,8 +439,23 @@ def pooled_firm(
     its share from where it is holds none, and has no corridor."""
     e = np.asarray(energy_kwh, dtype=float)
     r = pooled_reserve_kw(limits, plan, pool_cap_kw, start_tick, e, n_ticks, period_h, True)
+    return held_firm(limits, plan, r, start_tick, e, n_ticks, period_h)
+
+
+def held_firm(
+    limits: EvLimits,
+    plan: DayPlan,
+    reserve_kw: np.ndarray,
+    start_tick: int,
+    energy_kwh: np.ndarray,
+    n_ticks: int,
+    period_h: float = TICK_H,
+) -> FirmReserve:
+    """A reserve schedule (n_ticks, n) made firm on ``plan`` from ``start_tick``: with its
+    corridor; an EV that cannot hold its row from where it is holds none, with no corridor."""
+    r = np.array(reserve_kw, dtype=float)
     lo, hi = energy_corridor(limits, plan, r, start_tick, n_ticks, period_h)
-    bad = _corridor_misses(lo, hi, e, start_tick)
+    bad = _corridor_misses(lo, hi, energy_kwh, start_tick)
     if bad.any():
         r[:, bad] = 0.0
         lo[:, bad] = limits.e_min_kwh[bad]

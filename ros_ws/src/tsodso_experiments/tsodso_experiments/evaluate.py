@@ -201,6 +201,8 @@ def _following(
 
 def _plan_oracle(core: VectorEnvCore) -> tuple[Schedule, dict]:
     res = solve_centralised(ev_day_of(core), grid_day_of(core))
+    if core.fleet_day is not None and core.fleet_day.pooled_award() is not None:
+        core.fleet_day.hold_planned(res.schedule.fr_kw)  # pooled firm FR: who holds it
     return res.schedule, {"plan_s": res.solve_s, "plan_parallel_s": res.solve_s}
 
 
