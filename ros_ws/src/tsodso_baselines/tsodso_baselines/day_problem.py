@@ -42,6 +42,8 @@ from ev_agents.day_program import dispatch_constraints
 from tsodso_core.clock import TICK_H
 from tsodso_core.fleet import DayPlan, EvLimits
 
+from .clarabel_solver import CLARABEL_SOLVER
+
 THROUGHPUT_TIEBREAK_GBP_PER_KWH = 1e-4  # the DSO's loss tie-break: ≪ prices, ≫ solver tolerance
 
 
@@ -403,15 +405,16 @@ def incidence(bus_of: np.ndarray, n_bus: int) -> np.ndarray:
 def solve(problem: cp.Problem, tol: float = 1e-7) -> float:
     """Solve with Clarabel; the wall seconds. Raises when no optimum was reached.
 
-    A Clarabel failure at the tight tolerance (seen on ADMM's proximal programs at large ρ) is
-    retried once at Clarabel's default tolerances (1e-8 gap, 1e-8 feasibility, with its own
-    reduced-accuracy fallback).
+    Clarabel is cvxpy's interface with a cheaper first compilation of parametrised programs
+    (``clarabel_solver.CLARABEL_SOLVER``: the same data to the bit). A Clarabel failure at the
+    tight tolerance (seen on ADMM's proximal programs at large ρ) is retried once at Clarabel's
+    default tolerances (1e-8 gap, 1e-8 feasibility, with its own reduced-accuracy fallback).
     """
     t0 = time.perf_counter()
     try:
-        problem.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
+        problem.solve(solver=CLARABEL_SOLVER, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
     except cp.error.SolverError:
-        problem.solve(solver=cp.CLARABEL)
+        problem.solve(solver=CLARABEL_SOLVER)
     if problem.status not in ("optimal", "optimal_inaccurate"):
         raise RuntimeError(f"the day's program ended {problem.status!r} (Clarabel)")
     return time.perf_counter() - t0
