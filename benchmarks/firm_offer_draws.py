@@ -1,13 +1,13 @@
-"""Choose ``ev.firm_pool`` and ``ev.declarations.firm_offer_draws`` on training days (never
-December): firm FR under ``ev.forecast: declared``, for each pooling and N, the periods whose
-delivered nadir falls below its limit, the reserve delivered against R̃', and the revenue of a
-method.
+"""Choose ``ev.firm_pool``, ``ev.declarations.firm_offer_draws`` and ``ev.firm_pool_margin`` on
+training days (never December): firm FR under ``ev.forecast: declared``, for each pooling, N and
+margin, the periods whose delivered nadir falls below its limit, the reserve delivered against
+R̃', and the revenue of a method.
 
-    .venv/bin/python benchmarks/firm_offer_draws.py --pool ev host --draws 0 5 20 \
+    .venv/bin/python benchmarks/firm_offer_draws.py --pool ev host --draws 0 5 20 --margin 0 \
         --method rule:price_following --days 2016-11-02,2016-11-09,2016-11-16,2016-11-23
 
-Prints one JSON line per (pooling, N) (sums over the days) and the wall time. Each re-plans the
-TSO with its own offers (new cache entries; the first rounds are shared).
+Prints one JSON line per (pooling, N, margin) (sums over the days) and the wall time. Each
+re-plans the TSO with its own offers (new cache entries; the first rounds are shared).
 """
 
 from __future__ import annotations
@@ -33,23 +33,27 @@ def main() -> int:
     p.add_argument("--scenario", default=str(ROOT / "config/scenarios/ieee33_train.yaml"))
     p.add_argument("--draws", type=int, nargs="+", default=[0, 5, 20])
     p.add_argument("--pool", nargs="+", default=["ev"], choices=["ev", "host"])
+    p.add_argument("--margin", type=float, nargs="+", default=[0.0], help="ev.firm_pool_margin")
     p.add_argument("--method", default="rule:price_following")
     p.add_argument("--days", default="2016-11-02,2016-11-09,2016-11-16,2016-11-23")
     args = p.parse_args()
     warnings.filterwarnings("ignore", message="Solution may be inaccurate")
     days = [dt.date.fromisoformat(d) for d in args.days.split(",")]
-    for pool, n in [(pool, n) for pool in args.pool for n in args.draws]:
+    runs = [(p_, n, m) for p_ in args.pool for n in args.draws for m in args.margin]
+    for pool, n, margin in runs:
         over = {
             "ev.forecast": "declared",
             "ev.fr_delivery": "firm",
             "ev.firm_pool": pool,
+            "ev.firm_pool_margin": margin,
             "ev.declarations.firm_offer_draws": n,
         }
         scenario = load_scenario(Path(args.scenario), over)
         env = TsoDsoEvEnv(scenario, split="train", days=days)
         core = env.core
         t0 = time.perf_counter()
-        out = {"firm_pool": pool, "firm_offer_draws": n, "method": args.method}
+        out = {"firm_pool": pool, "firm_offer_draws": n, "firm_pool_margin": margin}
+        out["method"] = args.method
         out["days"] = len(days)
         sums: dict[str, float] = {}
         for day in days:

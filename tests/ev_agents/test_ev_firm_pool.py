@@ -115,3 +115,26 @@ def test_pools_must_partition_the_fleet(stations):
         sim.hold_firm(r_tilde, declared.n_ticks, [np.arange(N_EV - 1)], home)
     with pytest.raises(ValueError, match="home"):
         sim.hold_firm(r_tilde, declared.n_ticks, [np.arange(N_EV)], None)
+
+
+def test_a_margin_plans_for_more_yet_holds_the_award(stations):
+    """ev.firm_pool_margin: the pool plans its EVs' energies for (1 + margin) times the award at
+    every later tick but holds the award itself: each tick's total within the solver margin of
+    the award, never above it, and the energies inside the (tighter) corridors."""
+    fleet, declared, r_tilde, home = _day(stations, 5)
+    award = r_tilde.sum(axis=1)
+    rng = np.random.default_rng(5)
+    sim = FleetDay(fleet.limits, declared, declared=declared)
+    sim.hold_firm(r_tilde, declared.n_ticks, [np.arange(N_EV)], home, margin=0.5)
+    for t in range(declared.n_ticks):
+        d = sim.dispatch(rng.uniform(-1.5, 1.5, size=(N_EV, 3)), r_tilde[t])
+        lo, hi = sim.firm.e_lo_kwh[t], sim.firm.e_hi_kwh[t]
+        on = d.connected
+        assert (sim.energy_kwh[on] >= lo[on] - 1e-6).all()
+        assert (sim.energy_kwh[on] <= hi[on] + 1e-6).all()
+        assert award[t] - N_EV * SLACK_KW - 1e-6 <= d.fr_kw.sum() <= award[t] + 1e-9
+        sim.advance(d)
+    assert sim.firm_replans == 1
+    with pytest.raises(ValueError, match="margin"):
+        sim = FleetDay(fleet.limits, declared, declared=declared)
+        sim.hold_firm(r_tilde, declared.n_ticks, [np.arange(N_EV)], home, margin=-0.1)

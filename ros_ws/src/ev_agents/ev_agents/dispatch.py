@@ -418,6 +418,7 @@ class FleetDay:
         n_ticks: int,
         pools: Sequence[np.ndarray] | None = None,
         home: np.ndarray | None = None,
+        margin: float = 0.0,
     ) -> FirmReserve | None:
         """Firm FR from the current tick on: :meth:`firm_plan` of R̃, then held.
 
@@ -425,7 +426,8 @@ class FleetDay:
         each pool holds the total R̃ of its EVs instead: the EVs plugged in share it
         (``firm_reserve.pooled_firm`` on the day as known, ``plan_known_at``), planned at the
         first dispatch and again whenever what is known of the day changes or an EV's energy
-        leaves its corridor. Returns the per-EV plan (None with pools: it is made per tick).
+        leaves its corridor; ``margin``: ``firm_reserve.pooled_firm``'s. Returns the per-EV plan
+        (None with pools: it is made per tick).
         """
         if pools is None:
             self._pooled = None
@@ -434,11 +436,13 @@ class FleetDay:
         self._check_running()
         if home is None or np.asarray(home).shape != (self.limits.n,):
             raise ValueError(f"pooled firm FR needs home, a bool mask of the {self.limits.n} EVs")
+        if not (np.isfinite(margin) and margin >= 0.0):
+            raise ValueError(f"the pooled firm FR margin must be a number >= 0, got {margin}")
         n_ticks = min(n_ticks, self.plan.n_ticks)
         r = np.maximum(np.asarray(fr_scheduled_kw, dtype=float)[:n_ticks], 0.0)
         pools = _check_pools(pools, self.limits.n)
         award = np.stack([r[:, idx].sum(axis=1) for idx in pools], axis=1)
-        self._pooled = _PooledHold(pools, award, np.asarray(home, dtype=bool), n_ticks)
+        self._pooled = _PooledHold(pools, award, np.asarray(home, dtype=bool), n_ticks, margin)
         self.firm = None
         return None
 
@@ -507,6 +511,7 @@ class FleetDay:
                 self.energy_kwh[idx],
                 hold.n_ticks,
                 self.period_h,
+                hold.margin,
             )
             hold.plans[k] = known
             hold.replans += 1
@@ -591,6 +596,7 @@ class _PooledHold:
     award_kw: np.ndarray  # (n_ticks, n_pools): each pool's total R̃'
     home: np.ndarray  # bool (n,)
     n_ticks: int
+    margin: float  # firm_reserve.pooled_firm's
     firms: list[FirmReserve | None] = field(default_factory=list)  # each pool's plan
     plans: list[DayPlan | None] = field(default_factory=list)  # the known day it was made on
     replans: int = 0

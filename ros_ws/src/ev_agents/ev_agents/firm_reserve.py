@@ -431,15 +431,33 @@ def pooled_firm(
     energy_kwh: np.ndarray,
     n_ticks: int,
     period_h: float = TICK_H,
+    margin: float = 0.0,
 ) -> FirmReserve:
     """The firm plan of one pool holding ``pool_cap_kw`` (n_ticks,) together from ``start_tick``
     on ``plan``, the day as known now (``tsodso_core.fleet.plan_known_at``): each EV's share
     (:func:`pooled_reserve_kw`, stranded trips allowed, since what is known of a day that
     deviates may hold a trip its battery cannot give) and its corridor. An EV that cannot hold
-    its share from where it is holds none, and has no corridor."""
+    its share from where it is holds none, and has no corridor.
+
+    ``margin`` (``ev.firm_pool_margin``): the shares of every later tick are planned for
+    (1 + margin) times the award, and the corridors keep the energies where that much can be
+    held, so that EVs that leave earlier than declared (which ``plan`` cannot know) leave the
+    others able to cover them; each tick's shares are then scaled down to the award itself
+    (holding less reserve keeps every bound, and so the corridor, valid).
+    """
     e = np.asarray(energy_kwh, dtype=float)
-    r = pooled_reserve_kw(limits, plan, pool_cap_kw, start_tick, e, n_ticks, period_h, True)
-    return held_firm(limits, plan, r, start_tick, e, n_ticks, period_h)
+    award = np.maximum(np.asarray(pool_cap_kw, dtype=float)[:n_ticks], 0.0)
+    cap = award.copy()
+    cap[start_tick + 1 :] *= 1.0 + margin
+    r = pooled_reserve_kw(limits, plan, cap, start_tick, e, n_ticks, period_h, True)
+    firm = held_firm(limits, plan, r, start_tick, e, n_ticks, period_h)
+    if margin <= 0.0:
+        return firm
+    total = firm.reserve_kw.sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(total > award, award / total, 1.0)
+    held = firm.reserve_kw * scale[:, None]
+    return FirmReserve(start_tick, held, firm.e_lo_kwh, firm.e_hi_kwh)
 
 
 def held_firm(

@@ -26,7 +26,7 @@ from ev_agents.observation import OBS_LAYOUT, OBSERVATIONS, observe, unknown_fea
 from ev_agents.rules import make_rule_policy
 from tsodso_core.clock import TICK_H, tick_time
 from tsodso_core.fleet import HOME, fleet_from_scenario
-from tsodso_core.scenario import firm_fr, firm_pooled
+from tsodso_core.scenario import firm_fr, firm_pool_margin, firm_pooled
 
 RULE_PREFIX = "rule:"
 EV_COLUMNS = (
@@ -221,9 +221,9 @@ class EvHost:
         self.schedule = schedule
         if firm_fr(self.scenario) and not self.fleet_day.done:
             home = self._fleet.station_type[self.idx] == HOME
-            self.fleet_day.hold_firm(
-                schedule.fr_scheduled_kw, self.n_ticks, self._firm_pools(), home
-            )
+            margin = firm_pool_margin(self.scenario)
+            pools = self._firm_pools()
+            self.fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks, pools, home, margin)
 
     @property
     def tick(self) -> int:

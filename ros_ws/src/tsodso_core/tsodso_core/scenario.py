@@ -130,6 +130,14 @@ SCHEMA: dict[str, Field] = {
             default="ev",
             choices=("ev", "host"),
         ),
+        firm_pool_margin=Field(
+            float,
+            "firm FR with firm_pool host: a host plans its EVs' energies so that they could hold "
+            "this share more than the award at every later tick, to cover EVs that leave earlier "
+            "than declared (each tick it holds the award itself)",
+            default=0.0,
+            min=0.0,
+        ),
         forecast=Field(
             str,
             "what day-ahead planners know of tomorrow's EVs: declared (each driver's declared "
@@ -541,6 +549,11 @@ def firm_fr(scenario: Mapping[str, Any]) -> bool:
 def firm_pooled(scenario: Mapping[str, Any]) -> bool:
     """Does each EV host answer for its EVs' firm FR together (``ev.firm_pool: host``)?"""
     return firm_fr(scenario) and (scenario.get("ev") or {}).get("firm_pool", "ev") == "host"
+
+
+def firm_pool_margin(scenario: Mapping[str, Any]) -> float:
+    """``ev.firm_pool_margin``: the share a host plans to be able to hold above its award."""
+    return float((scenario.get("ev") or {}).get("firm_pool_margin", 0.0))
 
 
 def dump_scenario(resolved: Mapping[str, Any]) -> str:

@@ -78,7 +78,7 @@ from ev_agents.observation import (
 from tso_node.schedules import DayAheadProvider, DayInfeasibleError, DaySchedule
 from tsodso_core.clock import TICK_H, TICKS_PER_DAY
 from tsodso_core.fleet import HOME, Fleet, FleetConfig, FleetConfigError, fleet_from_scenario
-from tsodso_core.scenario import firm_pooled
+from tsodso_core.scenario import firm_pool_margin, firm_pooled
 
 Split = Literal["train", "test"]
 REWARD_PARTS = ("fr_revenue_gbp", "penalty_gbp", "p_cost_gbp", "q_revenue_gbp")
@@ -343,7 +343,8 @@ class VectorEnvCore:
             forecast = self.fleet.day_ahead(day)
             schedule = self.provider.replanned_schedule(forecast, day, offer, self.n_ticks)
             home = self.fleet.station_type == HOME
-            fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks, pools, home)
+            margin = firm_pool_margin(self.scenario)
+            fleet_day.hold_firm(schedule.fr_scheduled_kw, self.n_ticks, pools, home, margin)
             self.firm_offer_kw = offer
         dso = DsoDay({**self.scenario, "day": day})
         price = None
