@@ -3,7 +3,7 @@
 # (the drivers' declarations plan the day ahead; the day deviates by the ACN-fitted errors,
 # docs/forecast.md). Each evaluation goes on with the days it lacks (--resume).
 #   reports/evaluation-declared/run.sh [STEP ...]   steps: reference admm firm admm-mpc compare
-#                                                   (default: all, in that order)
+#                                                   firm-pool (default: the first five, in order)
 # Since the TSO stops at a node count (tso.node_limit, the same schedules on any machine) the
 # month is re-run into node-limit/; the folders beside it were made with the 30-s stop.
 # The learned policies come from reports/learning/train_runs.sh 800 runs/learning-bound
@@ -32,12 +32,19 @@ for step in "${steps[@]}"; do
       # re-plans with the offers; the frequency table's second half
       ./scripts/evaluate --policy "oracle,rule:price_following,$SHIPPED" --out "$OUT/firm" \
         --set ev.fr_delivery=firm "${D[@]}" ;;
+    firm-pool)  # firm FR answered for by each host (ev.firm_pool: host) with the settings chosen
+      # on four November training days (benchmarks/firm_offer_draws.py): offers over 20 draws,
+      # the EVs' energies planned for a 30 % margin above the award
+      ./scripts/evaluate --policy "oracle,rule:price_following,$SHIPPED" --out "$OUT/firm-pool" \
+        --set ev.fr_delivery=firm --set ev.firm_pool=host --set ev.declarations.firm_offer_draws=20 \
+        --set ev.firm_pool_margin=0.3 "${D[@]}" ;;
     admm-mpc)  # the same plan re-planned hourly over the shrinking horizon (hours a day here)
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
     compare)
       python -m tsodso_experiments.compare --learning reports/learning-bound/december \
         --away-from "$OUT/reference" \
         --evaluations "$OUT/reference" "$OUT/admm" "$OUT/admm-mpc" --out "$OUT" ;;
-    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare)" >&2; exit 2 ;;
+    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare firm-pool)" >&2
+       exit 2 ;;
   esac
 done
