@@ -84,3 +84,47 @@ def test_the_tso_replans_with_the_hosts_offers_and_the_hosts_hold_it(
     assert (held[~on] == 0).all()
     assert (held[on] >= want[on] - SLACK_KW - 1e-6).all() and (held <= want + 1e-6).all()
     assert want[on].sum() > 0  # the EVs carried reserve in the window
+
+
+def test_pooled_hosts_hold_in_the_graph_what_the_environment_holds(
+    launch, ros_domain: int, tmp_path: Path, monkeypatch
+) -> None:
+    """ev.firm_pool: host under declared (home EVs leaving in the window): each station's host
+    offers and holds for its EVs together over DDS, re-planning as its EVs come and go; every
+    EV's FR of every tick equals the environment's two rounds and pooled holding of the same
+    day (to solver tolerance), and no host holds more than its award."""
+    from tsodso_core.scenario import load_scenario, parse_override
+    from tsodso_env.env import TsoDsoEvEnv
+    from tsodso_experiments.evaluate import load_method
+
+    monkeypatch.setenv("TSODSO_CACHE_DIR", str(tmp_path / "cache"))
+    pooled = {
+        **OVERRIDES,
+        "ev.firm_pool": "host",
+        "ev.firm_pool_margin": 0.3,
+        "ev.policy": "rule:price_following",
+    }
+    args = [str(SCENARIO), "--ticks", str(N_TICKS), "--verbose"]
+    for k, v in pooled.items():
+        args += ["--set", f"{k}={str(v).lower() if isinstance(v, bool) else v}"]
+    run = launch(*args)
+    assert run.wait(240) == 0, run.output[-6000:]
+    ev = pd.read_csv(run.run_dir() / "ev.csv")
+    assert len(ev) == N_TICKS * N_EV and (ev["dispatch_settled"] == 1).all()
+
+    over = dict(parse_override(f"{k}={v}") for k, v in pooled.items())
+    scenario = load_scenario(SCENARIO, {**over, "n_ticks": N_TICKS})
+    core = TsoDsoEvEnv(scenario, split="test", days=[dt.date(2016, 12, 7)]).core
+    method = load_method("rule:price_following", core)
+    obs, _ = core.reset_arrays(day=dt.date(2016, 12, 7))
+    method.begin_day(core)
+    fr_env = []
+    for _ in range(N_TICKS):
+        obs, _, _, info = core.step_arrays(method.act(obs))
+        fr_env.append(info["dispatch"]["fr_kw"])
+    col = {a: j for j, a in enumerate(core.agent_ids)}
+    want = np.array([fr_env[t][col[a]] for t, a in zip(ev["tick"], ev["ev_id"], strict=True)])
+    np.testing.assert_allclose(ev["fr_kw"], want, rtol=0, atol=1e-5)
+    by_host = ev.groupby(["host", "tick"])[["fr_kw", "fr_scheduled_kw"]].sum()
+    assert (by_host["fr_kw"] <= by_host["fr_scheduled_kw"] + 1e-6).all()
+    assert by_host["fr_kw"].sum() > 0
