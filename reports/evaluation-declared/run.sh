@@ -34,10 +34,10 @@ for step in "${steps[@]}"; do
         --set ev.fr_delivery=firm "${D[@]}" ;;
     firm-pool)  # firm FR answered for by each host (ev.firm_pool: host) with the settings chosen
       # on four November training days (benchmarks/firm_offer_draws.py): offers over 20 draws,
-      # the EVs' energies planned for a 30 % margin above the award
+      # the EVs' energies planned for a 60 % margin above the award
       ./scripts/evaluate --policy "oracle,rule:price_following,$SHIPPED" --out "$OUT/firm-pool" \
         --set ev.fr_delivery=firm --set ev.firm_pool=host --set ev.declarations.firm_offer_draws=20 \
-        --set ev.firm_pool_margin=0.3 "${D[@]}" ;;
+        --set ev.firm_pool_margin=0.6 "${D[@]}" ;;
     admm-mpc)  # the same plan re-planned hourly over the shrinking horizon (hours a day here)
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
     compare)
