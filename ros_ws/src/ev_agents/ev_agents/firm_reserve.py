@@ -51,9 +51,6 @@ MILP_GAP = 1e-3
 MILP_TIME_LIMIT_S = 2.0
 
 FR_DELIVERY_MODES = ("priced", "firm")
-#: who holds a firm award (``ev.firm_pool``): each EV its own R̃' ("ev"), or each EV host the
-#: total of its EVs, re-dispatched among those plugged in ("host", :func:`pooled_firm`)
-FIRM_POOLS = ("ev", "host")
 
 #: the price of a kWh of trip the battery cannot give in a scenario day (per kWh, against 1 per
 #: kW of reserve and tick): far above any reserve it could buy, so no trip is stranded for it
