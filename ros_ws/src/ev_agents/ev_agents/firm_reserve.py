@@ -158,9 +158,7 @@ def _outside_corridor(
 ) -> np.ndarray:
     """Bool (n,): EVs that cannot hold ``reserve_kw`` from their energy (an empty corridor)."""
     lo, hi = energy_corridor(limits, plan, reserve_kw, start_tick, n_ticks, period_h)
-    e = np.asarray(energy_kwh, dtype=float)
-    empty = (lo[start_tick:] > hi[start_tick:] + ENERGY_TOL_KWH).any(axis=0)
-    return empty | (e < lo[start_tick] - ENERGY_TOL_KWH) | (e > hi[start_tick] + ENERGY_TOL_KWH)
+    return _corridor_misses(lo, hi, energy_kwh, start_tick)
 
 
 def _reserve_caps(
