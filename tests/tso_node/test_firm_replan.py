@@ -109,6 +109,41 @@ def test_a_zero_offer_is_covered_by_units_alone(case, short_forecast, short_resu
     assert report["offer_mw"] == [0.0] * short_result.n_periods
 
 
+@pytest.mark.parametrize("share", [1.0, 0.5])
+def test_a_backup_keeps_the_frequency_secure_when_the_evs_fall_short_by_it(
+    case, short_forecast, short_result, share
+):
+    """tso.firm_backup_mw B: the units hold reserve against the EVs delivering up to
+    b_t = min(B, offer_t) less than awarded, so the nadir and RoCoF hold with the award less b_t
+    delivered, where without a backup a fleet delivering that much less is below the limit;
+    the re-plan is made even for an offer of all of R̃."""
+    first, cohort = short_result, short_forecast.cohort_size
+    offer = share * first.ev_reserve_kw
+    plain, _ = replan_day_ahead(case, short_forecast, DAY, first, offer, mip_gap=1e-4)
+    b_mw = 0.5 * float(plain.ev_reserve_mw.max())
+    res, report = replan_day_ahead(
+        case, short_forecast, DAY, first, offer, mip_gap=1e-4, backup_mw=b_mw
+    )
+    backup = np.asarray(report["backup_mw"])
+    np.testing.assert_allclose(backup, np.minimum(b_mw, report["offer_mw"]), atol=1e-12)
+    assert report["replan_s"] > 0.0 and (res.ev_reserve_kw <= offer + 1e-9).all()
+
+    def less_by_backup(result) -> np.ndarray:  # each agent short in proportion to its award
+        total = result.ev_reserve_kw.sum(1, keepdims=True)
+        keep = np.clip(1.0 - backup[:, None] * 1e3 / cohort / np.maximum(total, 1e-12), 0, 1)
+        return result.ev_reserve_kw * keep
+
+    nadir_margin, rocof_margin = _delivered_is_secure(res, less_by_backup(res), cohort)
+    assert nadir_margin >= -TOL_HZ and rocof_margin <= 1e-6
+    assert _delivered_is_secure(plain, less_by_backup(plain), cohort)[0] < -1e-3
+    # The units' extra reserve costs the system: at least the plain re-plan's cost.
+    assert res.pricing_objective_gbp >= plain.pricing_objective_gbp - 1e-6 * abs(
+        plain.pricing_objective_gbp
+    )
+    with pytest.raises(ValueError, match="backup_mw"):
+        replan_day_ahead(case, short_forecast, DAY, first, offer, backup_mw=-1.0)
+
+
 def test_bad_offers_name_the_cause(case, short_forecast, short_result):
     r = short_result.ev_reserve_kw
     with pytest.raises(ValueError, match="shape"):

@@ -26,6 +26,15 @@ re-plans with it:
    shortfall must respect their minimum up times and ramps; seen on the training day
    2016-02-11).
 
+**Backup** (``backup_mw`` B, ``tso.firm_backup_mw``): the EVs' offer is the least they can hold
+over the declared day and a finite number of scenario days, so the realised day falls short of
+it in some pool and period (about 1/(N + 1) of them for N draws: benchmarks/README.md,
+``firm_offer_draws.py``), and a MW short lowers the nadir by about 3 mHz. With B > 0 the re-plan
+holds units' reserve against that: eqs. tso qss and tso nadir must hold with the fleet's reserve
+less b_t = min(B, s Σ_i R̂_i,t) (the free EV reserve e of ``security.add_frequency_security`` at
+−b_t), in steps 1 and 2 alike; the re-plan is then made even where the offer is all of R̃.
+λ^FR stays −dJ*/de, taken at e = −b_t.
+
 The LMPs and λ^FR are the duals of the re-planned SOCP (eqs. energy bal, dual_fr). Each agent's
 R̃' is its offer scaled by the share of the offer the TSO took, R̃'_i,t = R̂_i,t · R_ev,t /
 (s Σ_i R̂_i,t) ≤ R̂_i,t: less than an EV can hold at every tick, so it can hold all of it.
@@ -73,15 +82,19 @@ def replan_day_ahead(
     nadir_in_commitment: str = "cuts",
     commitment_block_periods: int = 4,
     node_limit: int | None = 1000,
+    backup_mw: float = 0.0,
 ) -> tuple[DayAheadResult, dict]:
     """The day-ahead result re-planned with the EVs' offer R̂ (T, n_agents), kW per vehicle,
     and a report (re-committed or not, the fleet's offer and the shortfall it left, MW).
 
     ``first``: the first round's result for the same case, forecast and window; the solver
-    options are ``fcuc.solve_day_ahead``'s (step 2's MIP aggregates the EV groups). Raises
-    ValueError on an offer of the wrong shape or above the first round's R̃,
-    SecurityInfeasibleError when no commitment covers the shortfall.
+    options are ``fcuc.solve_day_ahead``'s (step 2's MIP aggregates the EV groups);
+    ``backup_mw``: B of the module docstring (MW, 0: none). Raises ValueError on an offer of the
+    wrong shape or above the first round's R̃ or a negative B, SecurityInfeasibleError when no
+    commitment covers the shortfall.
     """
+    if not (np.isfinite(backup_mw) and backup_mw >= 0):
+        raise ValueError(f"backup_mw = {backup_mw} must be finite and >= 0 (MW; 0: no backup)")
     T, n = first.n_periods, forecast.n_agents
     offer = np.asarray(offer_kw, float)
     if offer.shape != (T, n) or not np.isfinite(offer).all() or (offer < 0).any():
@@ -100,22 +113,31 @@ def replan_day_ahead(
     ev_exact, _ = ev_blocks(forecast, T, False, ev_end_at_least_initial)
     cap_mw = ev_exact.kw_to_mw * offer.sum(axis=1)
     short = cap_mw < first.ev_reserve_mw - 1e-9  # the periods the offer leaves short
-    if not short.any():
+    backup = np.minimum(float(backup_mw), cap_mw)  # b_t, MW the units hold against a shortfall
+    if not short.any() and not (backup > 0).any():
         return _first_round_stands(first, offer, cap_mw)
     inp = day_inputs(case, forecast, day, first.first_period)
     counts = group_counts(case, first.commitment)
     mip = first_round_report(first)
     t0 = time.perf_counter()
-    sol = _pricing_capped_where_needed(case, inp, ev_exact, counts, cap_mw, short)
+    sol = _pricing_capped_where_needed(case, inp, ev_exact, counts, cap_mw, short, backup)
     fixed_ok = _solved(sol)
     costs = {"fixed_commitment_cost_gbp": sol["objective"] if fixed_ok else None}
     recommitted = False
     if not fixed_ok or short.any():
         ev_mip, _ = ev_blocks(forecast, T, True, ev_end_at_least_initial)
         m, idx = build(
-            case, inp, ev_mip, nadir=nadir_in_commitment, commitment_block=commitment_block_periods
+            case,
+            inp,
+            ev_mip,
+            extra_ev_reserve_mw=-backup,
+            nadir=nadir_in_commitment,
+            commitment_block=commitment_block_periods,
         )
-        m.ub[idx.ev.rev] = np.where(short, np.minimum(m.ub[idx.ev.rev], cap_mw), m.ub[idx.ev.rev])
+        # capped where the offer is short, and wherever a backup is held (there the MIP would
+        # otherwise count on more EV reserve than offered to carry the backup)
+        at = short | (backup > 0)
+        m.ub[idx.ev.rev] = np.where(at, np.minimum(m.ub[idx.ev.rev], cap_mw), m.ub[idx.ev.rev])
         m.lb[idx.y] = np.maximum(m.lb[idx.y], counts)  # keep the first round's units
         try:
             mip2 = solve_mip(m, time_limit_s, mip_gap, node_limit)
@@ -125,7 +147,7 @@ def replan_day_ahead(
             mip2 = None  # no better commitment found: the one it had stands
         if mip2 is not None:
             counts2 = np.rint(mip2["x"][idx.y]).clip(0, None)
-            sol2 = _pricing_capped_where_needed(case, inp, ev_exact, counts2, cap_mw, short)
+            sol2 = _pricing_capped_where_needed(case, inp, ev_exact, counts2, cap_mw, short, backup)
         else:
             sol2 = {"status": "no re-commitment (SCIP found none)", "objective": None}
         costs["recommitted_cost_gbp"] = sol2["objective"] if _solved(sol2) else None
@@ -152,6 +174,7 @@ def replan_day_ahead(
         "offer_mw": cap_mw.tolist(),
         "shortfall_mw": (first.ev_reserve_mw - cap_mw).tolist(),
         "ev_reserve_mw": res.ev_reserve_mw.tolist(),
+        "backup_mw": backup.tolist(),
         "replan_s": wall,
     }
     return res, report
@@ -172,6 +195,7 @@ def _first_round_stands(
         "offer_mw": cap_mw.tolist(),
         "shortfall_mw": (first.ev_reserve_mw - cap_mw).tolist(),
         "ev_reserve_mw": first.ev_reserve_mw.tolist(),
+        "backup_mw": np.zeros_like(cap_mw).tolist(),
         "replan_s": 0.0,
     }
     return dataclasses.replace(first, ev_reserve_kw=offer_kw), report
@@ -181,12 +205,14 @@ def _solved(sol: dict) -> bool:
     return sol["status"] in ("Solved", "AlmostSolved")
 
 
-def _pricing_capped_where_needed(case, inp, ev, counts, cap_mw, short: np.ndarray) -> dict:
+def _pricing_capped_where_needed(
+    case, inp, ev, counts, cap_mw, short: np.ndarray, backup_mw: np.ndarray
+) -> dict:
     """``_capped_pricing`` with the cap in the ``short`` periods, then also in any period whose
     R_ev the solve took above its cap (energy couples the periods), until none is."""
     capped = np.asarray(short, bool).copy()
     while True:
-        sol = _capped_pricing(case, inp, ev, counts, np.where(capped, cap_mw, np.inf))
+        sol = _capped_pricing(case, inp, ev, counts, np.where(capped, cap_mw, np.inf), backup_mw)
         if not _solved(sol):
             return sol
         over = ~capped & (sol["x"][sol["index"].ev.rev] > cap_mw + 1e-6)
@@ -195,9 +221,10 @@ def _pricing_capped_where_needed(case, inp, ev, counts, cap_mw, short: np.ndarra
         capped |= over
 
 
-def _capped_pricing(case, inp, ev, counts, cap_mw: np.ndarray) -> dict:
-    """``PricingProblem.solve`` with R_ev,t ≤ cap_mw[t] (inf: no cap in that period)."""
-    m, idx = PricingProblem(case, inp, ev, counts).build()
+def _capped_pricing(case, inp, ev, counts, cap_mw: np.ndarray, backup_mw: np.ndarray) -> dict:
+    """``PricingProblem.solve`` with R_ev,t ≤ cap_mw[t] (inf: no cap in that period), the
+    security rows holding with R_ev,t − backup_mw[t]."""
+    m, idx = PricingProblem(case, inp, ev, counts).build(extra_ev_reserve_mw=-backup_mw)
     m.ub[idx.ev.rev] = np.minimum(m.ub[idx.ev.rev], cap_mw)
     out = solve_socp(m)
     out["model"], out["index"] = m, idx

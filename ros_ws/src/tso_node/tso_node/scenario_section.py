@@ -34,6 +34,14 @@ TSO_SECTION = section(
         default=1000,
         min=1,
     ),
+    firm_backup_mw=Field(
+        float,
+        "under ev.fr_delivery: firm, the units' reserve (MW) the re-plan holds against the EVs "
+        "delivering less than their offer: eqs. tso qss and tso nadir must hold with the fleet's "
+        "reserve less min(B, its offer) in every period (0: the offer is counted whole)",
+        default=0.0,
+        min=0.0,
+    ),
 )
 
 

@@ -42,6 +42,7 @@ import datetime as dt
 import hashlib
 import json
 import logging
+import math
 import os
 import time
 from collections import OrderedDict
@@ -358,6 +359,7 @@ class DayAheadProvider:
         ev_model_in_commitment: str = "aggregate",
         ev_end_at_least_initial: bool = False,
         memory_cache_size: int = 4,
+        firm_backup_mw: float = 0.0,
     ) -> None:
         self.case_path = Path(case_path) if case_path is not None else default_case_path()
         if not self.case_path.is_file():
@@ -370,6 +372,13 @@ class DayAheadProvider:
             raise ScheduleError("need node_limit >= 1 or None (SCIP's branch-and-bound nodes)")
         if memory_cache_size < 0:
             raise ScheduleError("memory_cache_size must be >= 0 (schedules kept in memory)")
+        if not (math.isfinite(firm_backup_mw) and firm_backup_mw >= 0):
+            raise ScheduleError(
+                f"firm_backup_mw = {firm_backup_mw} must be finite and >= 0 (MW of unit reserve "
+                "the firm re-plan holds against the EVs' shortfall; 0: none)"
+            )
+        # the second round only: it is in the re-plan's key, not in the first round's
+        self.firm_backup_mw = float(firm_backup_mw)
         self.case_overrides = dict(case_overrides or {})
         self.case = load_tso_case(self.case_path, self.case_overrides or None)  # validates
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
@@ -406,6 +415,7 @@ class DayAheadProvider:
         opts = {"time_limit_s": float(tso.get("time_limit_s", 600.0))}
         opts["mip_gap"] = float(tso.get("mip_gap", 0.01))
         opts["node_limit"] = int(tso.get("node_limit", 1000))
+        opts["firm_backup_mw"] = float(tso.get("firm_backup_mw", 0.0))
         opts.update(kw)
         return cls(case_path=tso.get("case") or None, cache_dir=cache_dir, **opts)
 
@@ -477,6 +487,7 @@ class DayAheadProvider:
         h.update(f"{REPLAN_FORMAT}|{CACHE_VERSION}|{first_key}|".encode())
         h.update(Path(firm_replan.__file__).resolve().read_bytes())
         _hash_array(h, "offer_kw", firm_replan.floor_offer_kw(offer_kw))
+        h.update(f"|firm_backup_mw={self.firm_backup_mw!r}".encode())
         return h.hexdigest()
 
     def replanned_result(
@@ -541,7 +552,9 @@ class DayAheadProvider:
     ) -> tuple[DayAheadResult, dict]:
         opts = {k: v for k, v in self.solver_options.items() if k != "ev_model_in_commitment"}
         try:
-            result, report = firm_replan.replan_day_ahead(self.case, fc, day, first, offer, **opts)
+            result, report = firm_replan.replan_day_ahead(
+                self.case, fc, day, first, offer, backup_mw=self.firm_backup_mw, **opts
+            )
         except SecurityInfeasibleError as exc:
             raise DayInfeasibleError(f"the firm re-plan of {day} is infeasible: {exc}") from exc
         self.n_replans += 1
