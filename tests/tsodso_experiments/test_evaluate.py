@@ -24,6 +24,7 @@ from tsodso_experiments import report
 from tsodso_experiments.evaluate import (
     COLUMNS,
     FREQ_COLUMNS,
+    NADIR_TOL_HZ,
     EvaluationError,
     main,
     parse_eval_days,
@@ -280,10 +281,14 @@ def test_report_keeps_each_runs_small_files(tmp_path: Path) -> None:
 
 # ----------------------------------------------------------------------------- compare
 def _eval_folder(
-    folder: Path, method: str, totals: list[float], away: list[float] | None = None
+    folder: Path,
+    method: str,
+    totals: list[float],
+    away: list[float] | None = None,
+    extra: dict | None = None,
 ) -> None:
     """An evaluation.csv as scripts/evaluate writes it, with the given daily totals (and
-    penalties of EVs away; None: a csv from before that column)."""
+    penalties of EVs away; None: a csv from before that column), ``extra`` in every row."""
     folder.mkdir(parents=True)
     cols = [c for c in COLUMNS if away is not None or c != "penalty_away_gbp"]
     with (folder / "evaluation.csv").open("w", newline="") as fh:
@@ -294,7 +299,7 @@ def _eval_folder(
             if away is not None:
                 row.update(penalty_gbp=away[k], penalty_away_gbp=away[k])
             row.update(method=method, day=f"2016-12-{k + 1:02d}", total_gbp=total)
-            row.update(user_satisfaction=1.0, plan_converged=True)
+            row.update(user_satisfaction=1.0, plan_converged=True, **(extra or {}))
             w.writerow(row)
 
 
@@ -304,7 +309,8 @@ def test_compare_averages_seeds_and_keeps_the_common_days(tmp_path: Path) -> Non
     learning = tmp_path / "learning"
     _eval_folder(learning / "la-dppo-seed0", "a.pt", [10.0, 20.0, 30.0])
     _eval_folder(learning / "la-dppo-seed1", "b.pt", [14.0, 24.0, 34.0])
-    _eval_folder(tmp_path / "admm", "admm", [5.0, 5.0])  # still running: two days so far
+    plan = {"plan_iterations": 7, "plan_messages": 28, "plan_primal_residual_kw": 0.5}
+    _eval_folder(tmp_path / "admm", "admm", [5.0, 5.0], extra=plan)  # two days so far
     out = tmp_path / "cmp"
     argv = ["--learning", str(learning), "--evaluations", str(tmp_path / "admm")]
     assert compare.main([*argv, "--out", str(out)]) == 0
@@ -315,6 +321,16 @@ def test_compare_averages_seeds_and_keeps_the_common_days(tmp_path: Path) -> Non
     assert la["cumulative_total_gbp_per_seed"] == {"0": 30.0, "1": 38.0}
     assert doc["ratios"]["la-dppo_over_admm"] == pytest.approx(34.0 / 10.0)
     assert (out / "cumulative_revenue.png").stat().st_size > 1000
+    # table.md: a row per method with the summary's figures, then the ratios beside the paper's
+    table = (out / "table.md").read_text().splitlines()
+    assert table[0].startswith("2 days (2016-12-01 … 2016-12-02)")
+    la_row = next(line for line in table if line.startswith("| la-dppo (2 seeds, mean) |"))
+    assert la_row.split(" | ")[1] == "34.0"
+    assert "| admm | 10.0 |" in "\n".join(table)
+    assert "| la-dppo / admm | 3.400 | – | 1.246 |" in table
+    # the planners' table: ADMM's iterations, messages and residuals (the learned have none)
+    assert "| admm | 2 | 7.0 | 28.0 | 0.5 | 0 |" in "\n".join(table)
+    assert not any(line.startswith("| la-dppo |") for line in table)
     assert compare.main(["--evaluations", str(tmp_path / "none"), "--out", str(out)]) == 2
     # A second learning folder under a label: its methods stand beside the first's.
     _eval_folder(tmp_path / "multi" / "ppo-seed0", "c.pt", [1.0, 2.0])
@@ -355,6 +371,61 @@ def test_compare_charges_older_rows_the_penalty_of_evs_away(tmp_path: Path) -> N
         row.update(method="x", day="2016-12-02", penalty_away_gbp=1.0, plan_converged=True)
         csv.DictWriter(fh, COLUMNS).writerow(row)
     assert compare.main([*argv, "--away-from", str(tmp_path / "mixed")]) == 2
+
+
+def test_frequency_table_sums_each_delivery_over_the_common_days(tmp_path: Path) -> None:
+    from tsodso_experiments import frequency
+
+    def folder(name: str, below: list[int], delivered_mw: float, days: int) -> Path:
+        path = tmp_path / name
+        _eval_folder(path, "oracle", [1.0] * days, away=[0.0] * days)
+        rows = list(csv.DictReader((path / "evaluation.csv").open()))
+        for k, r in enumerate(rows):
+            r.update(
+                n_periods_nadir_below_limit_delivered=below[k], nadir_delivered_min_hz=49.1 + k
+            )
+            r.update(nadir_scheduled_min_hz=49.2)
+        with (path / "evaluation.csv").open("w", newline="") as fh:
+            w = csv.DictWriter(fh, list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        with (path / "frequency.csv").open("w", newline="") as fh:
+            w = csv.DictWriter(fh, FREQ_COLUMNS)
+            w.writeheader()
+            for r in rows:
+                for period in range(4):
+                    f = dict.fromkeys(FREQ_COLUMNS, 0.0)
+                    f.update(method="oracle", day=r["day"], period=period)
+                    f.update(ev_reserve_scheduled_mw=10.0, ev_reserve_delivered_mw=delivered_mw)
+                    # 3 mHz lower per MW short
+                    f.update(nadir_limit_hz=49.2, nadir_scheduled_hz=49.2)
+                    f.update(nadir_delivered_hz=49.2 - 0.003 * (10.0 - delivered_mw))
+                    w.writerow(f)
+        return path
+
+    priced = folder("priced", [3, 1, 2], 8.0, 3)
+    firm = folder("firm", [0, 1], 10.0, 2)  # still running: two days
+    out = tmp_path / "freq"
+    argv = ["--folder", f"priced={priced}", "--folder", f"firm, pooled={firm}"]
+    assert frequency.main([*argv, "--methods", "oracle", "--out", str(out)]) == 0
+    doc = json.loads((out / "frequency_summary.json").read_text())
+    assert doc["days"] == ["2016-12-01", "2016-12-02"] and doc["periods_per_day"] == 4
+    p, f = doc["rows"]
+    assert (p["fr_delivery"], p["n_periods_nadir_below_limit_delivered"]) == ("priced", 4)
+    assert p["ev_reserve_delivered_mw_periods"] == pytest.approx(64.0)
+    assert f["n_periods_nadir_below_limit_delivered"] == 1
+    assert f["nadir_delivered_min_hz"] == pytest.approx(49.1)
+    assert p["shortfall_mw_median_below"] == pytest.approx(2.0)
+    assert p["shortfall_share_p90_below"] == pytest.approx(0.2)
+    assert p["nadir_hz_lost_per_mw_short"] == pytest.approx(0.003)
+    assert f["shortfall_mw_median_below"] is None and f["n_periods_with_shortfall"] == 0
+    assert frequency.NADIR_TOL_HZ == NADIR_TOL_HZ  # the evaluation's tolerance
+    table = (out / "frequency.md").read_text()
+    assert "| priced | oracle | 4 | 49.100 | 49.200 | 64 / 80 (80.0 %) | 2.00, 2.00 |" in table
+    assert "of 8)" in table and "'firm, pooled=" in table  # the command quoted as given
+    # a method a folder lacks, or a folder without a label, is one clear error
+    assert frequency.main([*argv, "--methods", "admm", "--out", str(out)]) == 2
+    assert frequency.main(["--folder", str(priced), "--methods", "oracle", "--out", str(out)]) == 2
 
 
 def test_day_figures_per_station_group(tmp_path: Path, provider, monkeypatch) -> None:

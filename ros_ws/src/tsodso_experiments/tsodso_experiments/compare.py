@@ -12,7 +12,9 @@ compared (``days`` in the summary), so a baseline still running does not skew th
 
 Writes ``comparison.csv`` (method, day, the revenue parts: the seeds' mean for learned methods),
 ``summary.json`` (cumulative revenue per method and per seed, the ratios the paper quotes
-beside ours, the decision and planning times, the frequency results) and
+beside ours, the decision and planning times, the frequency results), ``table.md`` (the same
+as markdown tables, the way ``reports/`` quotes them: a row per method, the planners'
+iterations, residuals and messages, then the ratios beside the paper's) and
 ``cumulative_revenue.png``.
 """
 
@@ -61,12 +63,38 @@ def typed_row(row: dict[str, str]) -> dict[str, Any]:
 
 
 def read_rows(folder: Path) -> list[dict[str, Any]]:
-    """evaluation.csv of one ``scripts/evaluate`` folder, typed (:func:`typed_row`)."""
+    """evaluation.csv of one ``scripts/evaluate`` folder, typed (:func:`typed_row`), each row
+    with its day's EV reserve scheduled and delivered (MW·periods) from frequency.csv where
+    the folder has it."""
     path = folder / "evaluation.csv"
     if not path.is_file():
         raise FileNotFoundError(f"{path} is missing: run scripts/evaluate --out {folder} first")
     with path.open(newline="") as fh:
-        return [typed_row(r) for r in csv.DictReader(fh)]
+        rows = [typed_row(r) for r in csv.DictReader(fh)]
+    reserve = reserve_mw_periods(folder / "frequency.csv")
+    for r in rows:
+        if (r["method"], r["day"]) in reserve:
+            r["ev_reserve_scheduled_mw"], r["ev_reserve_delivered_mw"] = reserve[
+                (r["method"], r["day"])
+            ]
+    return rows
+
+
+def reserve_mw_periods(path: Path) -> dict[tuple[str, str], tuple[float, float]]:
+    """{(method, day): (EV reserve scheduled, delivered)}, each summed over the day's periods
+    (MW·periods) from a frequency.csv; empty where there is none."""
+    out: dict[tuple[str, str], tuple[float, float]] = {}
+    if not path.is_file():
+        return out
+    with path.open(newline="") as fh:
+        for r in csv.DictReader(fh):
+            key = (r["method"], r["day"])
+            sched, deliv = out.get(key, (0.0, 0.0))
+            out[key] = (
+                sched + float(r["ev_reserve_scheduled_mw"]),
+                deliv + float(r["ev_reserve_delivered_mw"]),
+            )
+    return out
 
 
 def learning_folders(specs: Sequence[str]) -> list[tuple[str, Path]]:
@@ -180,14 +208,34 @@ def summarise(methods: dict[str, dict[str, Any]], days: list[str]) -> dict[str, 
             "plan_messages_per_day": float(
                 np.mean([r.get("plan_messages", 0.0) for r in all_rows])
             ),
+            "plan_converged_days": int(sum(bool(r.get("plan_converged", False)) for r in all_rows))
+            / n_seeds,
+            "plan_primal_residual_kw_max": float(
+                max(r.get("plan_primal_residual_kw", 0.0) for r in all_rows)
+            ),
+            "plan_dual_residual_gbp_per_kw_max": float(
+                max(r.get("plan_dual_residual_gbp_per_kw", 0.0) for r in all_rows)
+            ),
             # None where a folder predates the column (an evaluation before 2026-12-23)
-            "cumulative_penalty_away_gbp": (
-                float(sum(r["penalty_away_gbp"] for r in all_rows)) / n_seeds
-                if all("penalty_away_gbp" in r for r in all_rows)
-                else None
+            "cumulative_penalty_away_gbp": _mean_sum(all_rows, "penalty_away_gbp", n_seeds),
+            "n_departures_short": _mean_sum(all_rows, "n_departures_short", n_seeds),
+            "energy_short_kwh": _mean_sum(all_rows, "energy_short_kwh", n_seeds),
+            "ev_reserve_scheduled_mw_periods": _mean_sum(
+                all_rows, "ev_reserve_scheduled_mw", n_seeds
+            ),
+            "ev_reserve_delivered_mw_periods": _mean_sum(
+                all_rows, "ev_reserve_delivered_mw", n_seeds
             ),
         }
     return out
+
+
+def _mean_sum(rows: list[dict[str, Any]], key: str, n_seeds: int) -> float | None:
+    """The seeds' mean of a column's sum over the days; None where a row lacks it (a folder
+    from before the column)."""
+    if not all(key in r for r in rows):
+        return None
+    return float(sum(r[key] for r in rows)) / n_seeds
 
 
 def ratios(summary: dict[str, Any], without_away: bool = False) -> dict[str, float]:
@@ -205,10 +253,88 @@ def ratios(summary: dict[str, Any], without_away: bool = False) -> dict[str, flo
         total = {k: v["cumulative_total_gbp"] for k, v in summary.items()}
     out = {}
     if "la-dppo" in total:
-        for other in ("admm", "ppo", "dppo", "oracle", "rule:price_following"):
+        for other in ("admm", "admm-mpc", "ppo", "dppo", "oracle", "rule:price_following"):
             if other in total and total[other] != 0:
                 out[f"la-dppo_over_{other.replace('rule:', '')}"] = total["la-dppo"] / total[other]
     return out
+
+
+TABLE_COLUMNS = (
+    ("total GBP", "cumulative_total_gbp", "{:,.1f}"),
+    ("FR", "cumulative_fr_revenue_gbp", "{:,.1f}"),
+    ("P", "cumulative_p_revenue_gbp", "{:,.1f}"),
+    ("Q", "cumulative_q_revenue_gbp", "{:,.1f}"),
+    ("penalty", "cumulative_penalty_gbp", "{:,.1f}"),
+    ("of which EVs away", "cumulative_penalty_away_gbp", "{:,.1f}"),
+    ("satisfaction", "mean_user_satisfaction", "{:.3f}"),
+    ("departures short", "n_departures_short", "{:,.0f}"),
+    ("kWh short", "energy_short_kwh", "{:,.1f}"),
+    ("EV FR delivered / scheduled", None, None),
+    ("periods: delivered nadir below limit", "n_periods_nadir_below_limit_delivered", "{:,}"),
+    ("lowest delivered nadir (Hz)", "nadir_delivered_min_hz", "{:.3f}"),
+    ("decision ms per tick (p50)", "decision_ms_p50", "{:.1f}"),
+    ("planning s per day", "plan_s_mean", "{:.1f}"),
+)
+
+
+PLAN_COLUMNS = (
+    ("days converged", "plan_converged_days", "{:.0f}"),
+    ("iterations per day", "plan_iterations_mean", "{:.1f}"),
+    ("messages per day", "plan_messages_per_day", "{:.1f}"),
+    ("largest primal residual (kW)", "plan_primal_residual_kw_max", "{:.3g}"),
+    ("largest dual residual (GBP/kW)", "plan_dual_residual_gbp_per_kw_max", "{:.3g}"),
+    ("planning s per day", "plan_s_mean", "{:.1f}"),
+    ("of it in parallel, s", "plan_parallel_s_mean", "{:.1f}"),
+    ("decision ms per tick (p50)", "decision_ms_p50", "{:.1f}"),
+    ("decision ms per tick (largest p99)", "decision_ms_p99", "{:.1f}"),
+)
+
+
+def _cell(v: dict[str, Any], key: str | None, fmt: str | None) -> str:
+    if key is None:  # the FR shortfall as a share of what the TSO scheduled
+        s, d = v["ev_reserve_scheduled_mw_periods"], v["ev_reserve_delivered_mw_periods"]
+        return "–" if s is None or d is None or s == 0 else f"{100 * d / s:.1f} %"
+    x = v[key]
+    return "–" if x is None else fmt.format(x).replace("-", "−")
+
+
+def _number(x: float) -> str:
+    return f"{x:.3f}".replace("-", "−")
+
+
+def markdown(doc: dict[str, Any]) -> str:
+    """``table.md``: a row per method (sums over the common days; learned methods the seeds'
+    mean), the planners' iterations, residuals, messages and times (ADMM's report), then
+    LA-DPPO's ratios on the totals and without the penalty of EVs away beside the
+    paper's. The figures are those of ``summary.json``; nothing is typed by hand."""
+    days = doc["days"]
+    head = [c[0] for c in TABLE_COLUMNS]
+    lines = [
+        f"{len(days)} days ({days[0]} … {days[-1]}); `{doc['command']}`",
+        "",
+        "| method | " + " | ".join(head) + " |",
+        "|---" * (len(head) + 1) + "|",
+    ]
+    for name, v in doc["methods"].items():
+        seeds = v["cumulative_total_gbp_per_seed"]
+        label = f"{name} ({len(seeds)} seeds, mean)" if seeds else name
+        cells = [_cell(v, key, fmt) for _, key, fmt in TABLE_COLUMNS]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    planners = {k: v for k, v in doc["methods"].items() if v["plan_iterations_mean"] > 0}
+    if planners:
+        lines += ["", "| planner | " + " | ".join(c[0] for c in PLAN_COLUMNS) + " |"]
+        lines.append("|---" * (len(PLAN_COLUMNS) + 1) + "|")
+        for name, v in planners.items():
+            cells = [fmt.format(v[key]) for _, key, fmt in PLAN_COLUMNS]
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "| ratio | on the totals | without the penalty of EVs away | paper |"]
+    lines.append("|---|---|---|---|")
+    for k, r in doc["ratios"].items():
+        other = doc["ratios_without_penalty_away"].get(k)
+        paper = doc["paper_ratios"].get(k)
+        cells = [_number(r), "–" if other is None else _number(other), paper or "–"]
+        lines.append(f"| {k.replace('_over_', ' / ')} | " + " | ".join(map(str, cells)) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def plot(methods: dict[str, dict[str, Any]], days: list[str], path: Path) -> None:
@@ -294,6 +420,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "paper_ratios": PAPER_RATIOS,
     }
     write_json(args.out / "summary.json", doc)
+    (args.out / "table.md").write_text(markdown(doc))
     plot(methods, days, args.out / "cumulative_revenue.png")
     print(json.dumps({k: round(v["cumulative_total_gbp"], 1) for k, v in summary.items()}))
     return 0
