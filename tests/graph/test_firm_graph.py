@@ -28,14 +28,21 @@ OVERRIDES = {
 }
 
 
+@pytest.fixture(scope="module")
+def shared_cache(tmp_path_factory) -> Path:
+    """One day-ahead cache for this file's two launches: the TSO's first round (the same
+    forecast in both) is solved once; each re-plan with offers has its own key."""
+    return tmp_path_factory.mktemp("firm-cache")
+
+
 def _reserve_kw(day_ahead: dict, agents: list[str]) -> np.ndarray:
     return np.array([[p["ev_reserve_kw"][a] for a in agents] for p in day_ahead["periods"]])
 
 
 def test_the_tso_replans_with_the_hosts_offers_and_the_hosts_hold_it(
-    launch, ros_domain: int, tmp_path: Path, monkeypatch
+    launch, ros_domain: int, shared_cache: Path, monkeypatch
 ) -> None:
-    monkeypatch.setenv("TSODSO_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("TSODSO_CACHE_DIR", str(shared_cache))
     args = [str(SCENARIO), "--ticks", str(N_TICKS), "--verbose"]
     for k, v in OVERRIDES.items():
         args += ["--set", f"{k}={str(v).lower() if isinstance(v, bool) else v}"]
@@ -87,7 +94,7 @@ def test_the_tso_replans_with_the_hosts_offers_and_the_hosts_hold_it(
 
 
 def test_pooled_hosts_hold_in_the_graph_what_the_environment_holds(
-    launch, ros_domain: int, tmp_path: Path, monkeypatch
+    launch, ros_domain: int, shared_cache: Path, monkeypatch
 ) -> None:
     """ev.firm_pool: host under declared (home EVs leaving in the window): each station's host
     offers and holds for its EVs together over DDS, re-planning as its EVs come and go; every
@@ -97,7 +104,7 @@ def test_pooled_hosts_hold_in_the_graph_what_the_environment_holds(
     from tsodso_env.env import TsoDsoEvEnv
     from tsodso_experiments.evaluate import load_method
 
-    monkeypatch.setenv("TSODSO_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("TSODSO_CACHE_DIR", str(shared_cache))
     pooled = {
         **OVERRIDES,
         "ev.firm_pool": "host",

@@ -140,7 +140,7 @@ def test_launcher_dry_run_prints_commands(tmp_path: Path) -> None:
         ],
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=120,  # the launcher imports the whole stack: slow on a loaded 2-core machine
     )
     assert proc.returncode == 0, proc.stderr
     assert "-m dso_node.node --ros-args -r __node:=dso_node --params-file" in proc.stdout

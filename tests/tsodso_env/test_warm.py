@@ -36,8 +36,11 @@ DAYS = "2016-12-01,2016-12-02"
 
 
 def test_every_day_is_solved_once_then_found_warm(tmp_path) -> None:
-    args = ["--split", "test", "--days", DAYS, "--jobs", "2", "--no-progress", *SET_ARGS]
-    first = _warm(tmp_path, *args)
+    """TSODSO_CACHE_DIR names the cache; the trainer finds the days warm there, and a second
+    warm naming the same folder with --cache-dir solves nothing (one solve of the days, shared:
+    the day-ahead commitment is this file's cost)."""
+    args = ["--split", "test", "--days", DAYS, "--no-progress", *SET_ARGS]
+    first = _warm(tmp_path, *args, "--jobs", "2")
     assert first["days"] == 2 and first["warm_before"] == 0
     assert first["solved"] + first["infeasible"] == 2 and first["cold_left"] == 0
     assert first["solved"] >= 1 and first["cache_dir"] == str(tmp_path / "cache")
@@ -48,6 +51,12 @@ def test_every_day_is_solved_once_then_found_warm(tmp_path) -> None:
     env = TsoDsoEvEnv(scenario, provider=provider, split="test")
     days = [dt.date.fromisoformat(d) for d in DAYS.split(",")]
     assert sum(day_state(env, d) == "warm" for d in days) == first["solved"]
+    # --cache-dir names the folder (here the same one, moved under another name so that the
+    # environment variable cannot be what finds it)
+    (tmp_path / "cache").rename(tmp_path / "elsewhere")
+    second = _warm(tmp_path, *args, "--jobs", "1", "--cache-dir", str(tmp_path / "elsewhere"))
+    assert second["cache_dir"] == str(tmp_path / "elsewhere")
+    assert second["solved"] == 0 and second["warm_before"] == first["solved"]
 
 
 def test_a_bad_split_is_one_clear_error(tmp_path) -> None:
@@ -57,12 +66,3 @@ def test_a_bad_split_is_one_clear_error(tmp_path) -> None:
         text=True,
     )
     assert proc.returncode == 2 and "invalid choice: 'june'" in proc.stderr
-
-
-def test_a_second_warm_solves_nothing(tmp_path) -> None:
-    """--cache-dir names the folder; the days found there are not solved again."""
-    args = ["--split", "test", "--days", DAYS, "--jobs", "1", "--no-progress", *SET_ARGS]
-    first = _warm(tmp_path, *args, "--cache-dir", str(tmp_path / "elsewhere"))
-    second = _warm(tmp_path, *args, "--cache-dir", str(tmp_path / "elsewhere"))
-    assert first["cache_dir"] == second["cache_dir"] == str(tmp_path / "elsewhere")
-    assert second["solved"] == 0 and second["warm_before"] == first["solved"]
