@@ -4,7 +4,8 @@
 #   reports/learning/train_runs.sh [ITERATIONS] [RUNS_DIR] [REPORT_DIR] [KEY=VALUE ...]
 # KEY=VALUE are scenario overrides for every run (e.g. train.min_std=0.05). A run already
 # finished in RUNS_DIR is kept; one cut off is resumed from its checkpoint. ALGOS (environment,
-# default "la-dppo dppo ppo") trains only these algorithms.
+# default "la-dppo dppo ppo") trains only these algorithms; PARALLEL (default 2) is how many
+# runs (and warm-up jobs) share the machine at a time, e.g. 1 beside another long job.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 ITER=${1:-800}
@@ -37,7 +38,7 @@ export RUNS ITER SETS
 ./scripts/bootstrap >&2
 # every training day's TSO schedule first (--warm-only trains on the cached days only)
 (source scripts/env.sh && python -m tsodso_env.warm --scenario config/scenarios/ieee33_train.yaml \
-  --split train --jobs 2 --no-progress $SETS)
-printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c 'one $0 $1 > "$RUNS/log-$0-$1.txt" 2>&1'
+  --split train --jobs "${PARALLEL:-2}" --no-progress $SETS)
+printf '%s\n' "${jobs[@]}" | xargs -P "${PARALLEL:-2}" -L 1 bash -c 'one $0 $1 > "$RUNS/log-$0-$1.txt" 2>&1'
 source scripts/env.sh
 python -m tsodso_experiments.report --runs "$RUNS" --out "$REPORT" --evaluate --no-progress $SETS

@@ -1,0 +1,71 @@
+#!/usr/bin/env bash
+# Issue 21 §4: the shared LA-DPPO policy trained on the 69-bus feeder with 700 EVs
+# (config/scenarios/ieee69_train.yaml), seeds 0-2, under the defaults, on one training day a
+# week (the Wednesdays of January-November: each 69-bus day's TSO schedule takes minutes, so
+# the 335 training days are not all solved), then each final policy evaluated on November
+# (where the seed is chosen) and the chosen one on December at 500, 600 and 700 EVs beside the
+# price-following rule and the oracle (reports/scale's feeder and cohort, ieee69_test_day.yaml).
+#   reports/learning-69bus/run.sh [ITERATIONS] [STEP ...]   (default 800; steps: warm train
+#                                                           november december; default all)
+# Resumable: the warm step solves only the days not cached, a finished run is kept, one cut off
+# resumes from its checkpoint, evaluations go on with the days they lack. PARALLEL (default 2)
+# is how many jobs share the machine. DAYS overrides the training days (comma-separated), RUNS
+# and OUT the run and report folders (e.g. for a short check).
+set -euo pipefail
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+cd "$ROOT"
+ITER=${1:-800}
+steps=("${@:2}")
+[ ${#steps[@]} -eq 0 ] && steps=(warm train november december)
+SCENARIO=config/scenarios/ieee69_train.yaml
+TEST=config/scenarios/ieee69_test_day.yaml
+RUNS=${RUNS:-runs/learning-69bus}
+OUT=${OUT:-reports/learning-69bus}
+P=${PARALLEL:-2}
+if [ -z "${DAYS:-}" ]; then
+  DAYS=$(python3 -c "import datetime as d; s=d.date(2016,1,6); print(','.join(str(s+d.timedelta(weeks=k)) for k in range(48)))")
+fi
+./scripts/bootstrap >&2
+# shellcheck disable=SC1091
+source scripts/env.sh
+mkdir -p "$RUNS" "$OUT/policies"
+for step in "${steps[@]}"; do
+  case "$step" in
+    warm)
+      python -m tsodso_env.warm --scenario "$SCENARIO" --split train --days "$DAYS" --jobs "$P" \
+        --no-progress ;;
+    train)
+      one() {
+        local seed=$1 dir
+        dir=$(grep -l "\"seed\": $seed," "$RUNS"/*/train.json 2>/dev/null | head -1 | xargs -r dirname)
+        if [[ -n "$dir" && -f "$dir/policy.pt" ]]; then echo "done: $dir"; return 0; fi
+        if [[ -n "$dir" && -f "$dir/checkpoint.pt" ]]; then
+          ./scripts/train --resume "$dir" --no-progress
+        else
+          # shellcheck disable=SC2086
+          ./scripts/train --scenario "$SCENARIO" --algo la-dppo --episodes "$ITER" --seed "$seed" \
+            --days ${DAYS//,/ } --warm-only --out-dir "$RUNS" --no-progress
+        fi
+        dir=$(grep -l "\"seed\": $seed," "$RUNS"/*/train.json | head -1 | xargs dirname)
+        cp "$dir/policy.pt" "$OUT/policies/la-dppo-seed$seed.pt"
+      }
+      export -f one
+      export RUNS SCENARIO ITER DAYS OUT
+      printf '%s\n' 0 1 2 | xargs -P "$P" -L 1 bash -c 'one $0 > "$RUNS/log-seed$0.txt" 2>&1' ;;
+    november)  # where the seed is chosen: 30 November days at 700 EVs
+      for seed in 0 1 2; do
+        ./scripts/evaluate --scenario "$SCENARIO" --policy "$OUT/policies/la-dppo-seed$seed.pt" \
+          --split train --days november --out "$OUT/november/la-dppo-seed$seed" --resume \
+          --no-progress
+      done
+      python -m tsodso_experiments.compare --learning "$OUT/november" --out "$OUT/november" ;;
+    december)  # the seed with the highest November total, at 500, 600 and 700 EVs
+      best=$(python3 -c "import json; d=json.load(open('$OUT/november/summary.json')); s=d['methods']['la-dppo']['cumulative_total_gbp_per_seed']; print(max(s, key=s.get))")
+      for n in 500 600 700; do
+        ./scripts/evaluate --scenario "$TEST" --set "ev.n_ev=$n" \
+          --policy "$OUT/policies/la-dppo-seed$best.pt,rule:price_following,oracle" \
+          --days december --out "$OUT/december-${n}ev" --resume --no-progress
+      done ;;
+    *) echo "run.sh: unknown step '$step' (warm train november december)" >&2; exit 2 ;;
+  esac
+done
