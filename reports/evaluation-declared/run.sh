@@ -3,7 +3,8 @@
 # (the drivers' declarations plan the day ahead; the day deviates by the ACN-fitted errors,
 # docs/forecast.md). Each evaluation goes on with the days it lacks (--resume).
 #   reports/evaluation-declared/run.sh [STEP ...]   steps: reference admm firm admm-mpc compare
-#                                                   firm-pool (default: the first five, in order)
+#                                                   firm-pool firm-backup frequency (default: the
+#                                                   first five, in order)
 # Since the TSO stops at a node count (tso.node_limit, the same schedules on any machine) the
 # month is re-run into node-limit/; the folders beside it were made with the 30-s stop.
 # The learned policies come from reports/learning/train_runs.sh 800 runs/learning-bound
@@ -19,6 +20,7 @@ OUT=reports/evaluation-declared/node-limit
 D=(--days december --set ev.forecast=declared --resume --no-progress)
 SHIPPED=policies/la-dppo-ieee33-120ev-declared-seed0.pt
 PERFECT_TRAINED=policies/la-dppo-ieee33-120ev-seed0.pt
+FIRM_BACKUP_MW=5  # benchmarks/README.md, firm_offer_draws.py: the least B of 2, 5, 10 leaving no period below
 steps=("$@")
 [ ${#steps[@]} -eq 0 ] && steps=(reference admm firm admm-mpc compare)
 for step in "${steps[@]}"; do
@@ -38,13 +40,24 @@ for step in "${steps[@]}"; do
       ./scripts/evaluate --policy "oracle,rule:price_following,$SHIPPED" --out "$OUT/firm-pool" \
         --set ev.fr_delivery=firm --set ev.firm_pool=host --set ev.declarations.firm_offer_draws=20 \
         --set ev.firm_pool_margin=0.6 "${D[@]}" ;;
+    firm-backup)  # firm-pool with the TSO holding B MW of units' reserve against the EVs'
+      # shortfall (tso.firm_backup_mw), B chosen on the same four November days
+      ./scripts/evaluate --policy "oracle,rule:price_following,$SHIPPED" --out "$OUT/firm-backup" \
+        --set ev.fr_delivery=firm --set ev.firm_pool=host --set ev.declarations.firm_offer_draws=20 \
+        --set ev.firm_pool_margin=0.6 --set tso.firm_backup_mw=$FIRM_BACKUP_MW "${D[@]}" ;;
     admm-mpc)  # the same plan re-planned hourly over the shrinking horizon (hours a day here)
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
     compare)
       python -m tsodso_experiments.compare --learning reports/learning-bound/december \
         --away-from "$OUT/reference" \
         --evaluations "$OUT/reference" "$OUT/admm" "$OUT/admm-mpc" --out "$OUT" ;;
-    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare firm-pool)" >&2
+    frequency)  # the frequency table: priced, firm per EV and pooled firm FR side by side
+      python -m tsodso_experiments.frequency --folder "priced=$OUT/reference" \
+        --folder "firm, per EV=$OUT/firm" \
+        --folder "firm, pooled by host (20 draws, margin 0.6)=$OUT/firm-pool" \
+        --folder "firm, pooled, units holding $FIRM_BACKUP_MW MW against a shortfall=$OUT/firm-backup" \
+        --methods "oracle,rule:price_following,$SHIPPED" --out "$OUT" ;;
+    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare firm-pool firm-backup frequency)" >&2
        exit 2 ;;
   esac
 done

@@ -3,10 +3,14 @@
 # AMD EPYC, CI's), where the TSO's commitments differ from those of reports/evaluation/
 # (reports/README.md, "On another machine"). tests/tsodso_experiments/test_perfect_reproduces.py
 # re-evaluates one day of the reference step.
-#   reports/evaluation-perfect/run.sh [STEP ...]   steps: reference admm firm admm-mpc
-#                                                  (default: reference, the committed table)
+#   reports/evaluation-perfect/run.sh [STEP ...]   steps: reference admm firm admm-mpc learned
+#                                                  compare (default: reference, the committed
+#                                                  table)
 # reference: the oracle, the policy trained under perfect and the rules, into this folder (as
-# committed on 2026-12-18); admm, firm, admm-mpc: into admm/, firm/, admm-mpc/ (each resumable).
+# committed on 2026-12-18); admm, firm, admm-mpc: into admm/, firm/, admm-mpc/ (each resumable);
+# learned: the declared-trained LA-DPPO and DPPO seeds of reports/learning-bound/ (its kept
+# policies; PPO's policy sets are not kept) into learned/<algo>-seed<k>/; compare: the table
+# (table.md, summary.json) over the days every folder has.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
@@ -31,6 +35,16 @@ for step in "${steps[@]}"; do
         --out "$OUT/firm" --set ev.fr_delivery=firm "${D[@]}" ;;
     admm-mpc)  # re-plans correct only for the feeder's scenarios here
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
-    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc)" >&2; exit 2 ;;
+    learned)
+      for pt in reports/learning-bound/policies/*.pt; do
+        ./scripts/evaluate --policy "$pt" --out "$OUT/learned/$(basename "$pt" .pt)" "${D[@]}"
+      done ;;
+    compare)
+      evals=("$OUT")
+      for sub in admm admm-mpc; do [ -f "$OUT/$sub/evaluation.csv" ] && evals+=("$OUT/$sub"); done
+      python -m tsodso_experiments.compare --learning "$OUT/learned" --evaluations "${evals[@]}" \
+        --out "$OUT/compare" ;;
+    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc learned compare)" >&2
+       exit 2 ;;
   esac
 done
