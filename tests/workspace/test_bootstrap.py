@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 from pathlib import Path
@@ -70,3 +71,35 @@ def test_missing_compiler_is_named(tmp_path: Path) -> None:
     proc = _run({"PATH": str(bin_dir), "TSODSO_ROS": "wheels"})
     assert proc.returncode == 1
     assert "'cc' is not installed" in proc.stderr and "build-essential" in proc.stderr
+
+
+def _numpy_dispatch(env: dict[str, str]) -> dict:
+    """What a fresh interpreter of the venv reports of numpy's SIMD dispatch under ``env``."""
+    code = (
+        "import json, os, numpy; m = getattr(numpy, '_core', None) or numpy.core; "
+        "d, f = m._multiarray_umath.__cpu_dispatch__, m._multiarray_umath.__cpu_features__; "
+        "print(json.dumps({'dispatch': d, 'on': [x for x in d if f[x]], "
+        "'env': os.environ.get('NPY_DISABLE_CPU_FEATURES')}))"
+    )
+    out = subprocess.run(
+        [str(REPO / ".venv" / "bin" / "python"), "-c", code],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        check=True,
+    )
+    return json.loads(out.stdout)
+
+
+def test_every_python_of_the_venv_runs_numpy_without_its_avx512_kernels() -> None:
+    """The venv's .pth turns numpy's AVX-512 kernels off before anything imports numpy, so the
+    TSO's commitment is the same on an AVX-512 machine as on one without (they rounded
+    differently and SCIP branched elsewhere); a value the user sets is kept."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NPY_")}
+    seen = _numpy_dispatch(env)
+    wide = [x for x in seen["dispatch"] if x.startswith(("AVX512", "X86_V4"))]
+    assert wide and seen["env"] == " ".join(wide)  # the list names every such target
+    assert not set(wide) & set(seen["on"])  # and none of them runs
+    assert _numpy_dispatch({**env, "NPY_DISABLE_CPU_FEATURES": "X86_V3"})["env"] == "X86_V3"
+    assert _numpy_dispatch({**env, "NPY_ENABLE_CPU_FEATURES": "X86_V3"})["env"] is None
