@@ -113,6 +113,18 @@ def test_overrides_and_missing_file(tmp_path: Path) -> None:
         parse_override("n_ticks")
 
 
+@pytest.mark.parametrize("text, value", [("1e-4", 1e-4), ("3E-4", 3e-4), ("2.5e-1", 0.25)])
+def test_a_number_with_an_exponent_is_a_number(tmp_path: Path, text: str, value: float) -> None:
+    """YAML 1.1 (PyYAML) leaves 1e-4 a string; a number key takes it, from --set and files."""
+    sc = load_scenario(DEFAULT, dict([parse_override(f"dso.load_scale={text}")]))
+    assert sc["dso"]["load_scale"] == value
+    raw = yaml.safe_load(DEFAULT.read_text())
+    path = _write(tmp_path, yaml.safe_dump(raw).replace("load_scale: 1.0", f"load_scale: {text}"))
+    assert load_scenario(path)["dso"]["load_scale"] == value
+    with pytest.raises(ScenarioError, match="'1e-4x' is not a number"):
+        load_scenario(DEFAULT, dict([parse_override("dso.load_scale=1e-4x")]))
+
+
 def test_launcher_reports_a_bad_scenario_and_starts_nothing(tmp_path: Path) -> None:
     path = _write(tmp_path, "name: x\nday: 2016-12-07\nrun: {pacing: warp}\n")
     out_dir = tmp_path / "runs"

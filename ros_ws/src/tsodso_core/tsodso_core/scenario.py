@@ -20,6 +20,7 @@ from __future__ import annotations
 import datetime as dt
 import importlib
 import os
+import re
 import sys
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping
@@ -386,6 +387,10 @@ class _Ctx:
         return ScenarioError(f"{where}: key '{key}': {problem}; {fix}")
 
 
+#: a number with an exponent that YAML 1.1 (PyYAML) leaves a string: 1e-4, 5E3, 1.5e4
+_EXPONENT_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
 def _types(t: type | tuple[type, ...]) -> tuple[type, ...]:
     return t if isinstance(t, tuple) else (t,)
 
@@ -406,6 +411,8 @@ def _coerce(value: Any, spec: Field, path: tuple[str, ...], ctx: _Ctx) -> Any:
             value = dt.date.fromisoformat(value)
         except ValueError:
             raise ctx.fail(path, f"'{value}' is not a date", "write it as YYYY-MM-DD") from None
+    if float in allowed and isinstance(value, str) and _EXPONENT_NUMBER.fullmatch(value.strip()):
+        value = float(value)
     if float in allowed and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
     if value is False and spec.type is str and "off" in (spec.choices or ()):
