@@ -5,7 +5,8 @@
 # the same iterations as reports/learning-bound/, under the defaults. metrics.csv of each run
 # logs clip_fraction and approx_kl per iteration. The one-step variants stay in
 # reports/learning-bound/ under their own names (ppo, dppo).
-#   reports/learning-ppo/run.sh [ITERATIONS] [EPOCHS] [MINIBATCHES]   (default 800 4 4)
+#   reports/learning-ppo/run.sh [ITERATIONS] [EPOCHS] [MINIBATCHES] [ACTOR_LR]
+#   (default 800 4 4 and the scenario's train.actor_lr; the README says which one was chosen)
 # Resumable, as reports/learning/train_runs.sh, whose report step evaluates December.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -13,6 +14,8 @@ cd "$ROOT"
 ITER=${1:-800}
 EPOCHS=${2:-4}
 MINIBATCHES=${3:-4}
-TAG="e${EPOCHS}m${MINIBATCHES}"
+LR=${4:-}
+TAG="e${EPOCHS}m${MINIBATCHES}${LR:+lr$LR}"
 ALGOS="ppo dppo" reports/learning/train_runs.sh "$ITER" "runs/learning-ppo/$TAG" \
-  "reports/learning-ppo/$TAG" "train.epochs=$EPOCHS" "train.minibatches=$MINIBATCHES"
+  "reports/learning-ppo/$TAG" "train.epochs=$EPOCHS" "train.minibatches=$MINIBATCHES" \
+  ${LR:+"train.actor_lr=$LR"}
