@@ -42,8 +42,10 @@ for step in "${steps[@]}"; do
     compare)
       evals=("$OUT")
       for sub in admm admm-mpc; do [ -f "$OUT/$sub/evaluation.csv" ] && evals+=("$OUT/$sub"); done
+      # --away-from: the reference rows predate the penalty of EVs away (0 under perfect: no EV
+      # is scheduled while away), so admm/'s rows of the same days give it
       python -m tsodso_experiments.compare --learning "$OUT/learned" --evaluations "${evals[@]}" \
-        --out "$OUT/compare" ;;
+        --away-from "$OUT/admm" --out "$OUT/compare" ;;
     *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc learned compare)" >&2
        exit 2 ;;
   esac
