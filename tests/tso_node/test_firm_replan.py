@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from small_scenario import SCENARIO
 from tso_synthetic_fleet import DAY
 
 from tso_node.firm_replan import floor_offer_kw, group_counts, replan_day_ahead
 from tso_node.frequency import simulate_schedule_period
+from tso_node.schedules import DayAheadProvider, ScheduleError
+from tsodso_core.scenario import load_scenario
 
 pytestmark = pytest.mark.fast
 
@@ -180,3 +183,22 @@ def test_the_offer_book_takes_each_hosts_offer_and_refuses_bad_ones():
     assert book.add("h1", "2016-12-07", 2, ["a", "c"], [0.5, 0.5, 0.5, 0.5]) == ""  # replaced
     assert book.add("h2", "2016-12-07", 2, ["b"], [7.0, 8.0]) == "" and book.complete
     np.testing.assert_array_equal(book.offer_kw(), [[0.5, 7.0, 0.5], [0.5, 8.0, 0.5]])
+
+
+def test_the_scenario_s_backup_reaches_the_replan_key_only(tmp_path) -> None:
+    """tso.firm_backup_mw is read by the provider the TSO node and the environment share; it
+    keys the re-plan (another B, another cached re-plan) and leaves the first round's key as it
+    was, and a negative B is one clear error."""
+
+    def provider(b: float) -> DayAheadProvider:
+        sc = load_scenario(SCENARIO, {"tso.firm_backup_mw": b})
+        return DayAheadProvider.from_scenario(sc, cache_dir=tmp_path)
+
+    none, five = provider(0.0), provider(5.0)
+    assert (none.firm_backup_mw, five.firm_backup_mw) == (0.0, 5.0)
+    offer = np.full((4, 3), 2.0)
+    assert none.replan_key("k", offer) != five.replan_key("k", offer)
+    assert five.replan_key("k", offer) == provider(5.0).replan_key("k", offer)
+    assert none.solver_options == five.solver_options  # the first round's key is unchanged
+    with pytest.raises(ScheduleError, match="firm_backup_mw"):
+        DayAheadProvider(cache_dir=tmp_path, firm_backup_mw=-1.0)
