@@ -4,8 +4,8 @@
 # (reports/README.md, "On another machine"). tests/tsodso_experiments/test_perfect_reproduces.py
 # re-evaluates one day of the reference step.
 #   reports/evaluation-perfect/run.sh [STEP ...]   steps: reference admm firm admm-mpc learned
-#                                                  compare (default: reference, the committed
-#                                                  table)
+#                                                  compare frequency (default: reference, the
+#                                                  committed table)
 # reference: the oracle, the policy trained under perfect and the rules, into this folder (as
 # committed on 2026-12-18); admm, firm, admm-mpc: into admm/, firm/, admm-mpc/ (each resumable);
 # learned: the declared-trained LA-DPPO and DPPO seeds of reports/learning-bound/ (its kept
@@ -46,7 +46,10 @@ for step in "${steps[@]}"; do
       # is scheduled while away), so admm/'s rows of the same days give it
       python -m tsodso_experiments.compare --learning "$OUT/learned" --evaluations "${evals[@]}" \
         --away-from "$OUT/admm" --out "$OUT/compare" ;;
-    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc learned compare)" >&2
+    frequency)  # priced and per-EV firm FR side by side (compare/frequency.md)
+      python -m tsodso_experiments.frequency --folder "priced=$OUT" --folder "firm, per EV=$OUT/firm" \
+        --methods "oracle,rule:price_following,$PERFECT_TRAINED" --out "$OUT/compare" ;;
+    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc learned compare frequency)" >&2
        exit 2 ;;
   esac
 done
