@@ -62,16 +62,16 @@ def typed_row(row: dict[str, str]) -> dict[str, Any]:
     return out
 
 
-def read_rows(folder: Path) -> list[dict[str, Any]]:
+def read_rows(folder: Path, with_reserve: bool = True) -> list[dict[str, Any]]:
     """evaluation.csv of one ``scripts/evaluate`` folder, typed (:func:`typed_row`), each row
     with its day's EV reserve scheduled and delivered (MW·periods) from frequency.csv where
-    the folder has it."""
+    the folder has it (``with_reserve``; a caller reading frequency.csv itself skips it)."""
     path = folder / "evaluation.csv"
     if not path.is_file():
         raise FileNotFoundError(f"{path} is missing: run scripts/evaluate --out {folder} first")
     with path.open(newline="") as fh:
         rows = [typed_row(r) for r in csv.DictReader(fh)]
-    reserve = reserve_mw_periods(folder / "frequency.csv")
+    reserve = reserve_mw_periods(folder / "frequency.csv") if with_reserve else {}
     for r in rows:
         if (r["method"], r["day"]) in reserve:
             r["ev_reserve_scheduled_mw"], r["ev_reserve_delivered_mw"] = reserve[

@@ -53,7 +53,7 @@ def collect(
     """{(label, method): {day: typed evaluation row}}; a method missing from a folder raises."""
     out: dict[tuple[str, str], dict[str, dict[str, Any]]] = {}
     for label, folder in folders:
-        rows = read_rows(folder)
+        rows = read_rows(folder, with_reserve=False)  # read_periods reads frequency.csv once
         for m in methods:
             days = {r["day"]: r for r in rows if r["method"] == m}
             if not days:
