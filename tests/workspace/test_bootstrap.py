@@ -103,3 +103,22 @@ def test_every_python_of_the_venv_runs_numpy_without_its_avx512_kernels() -> Non
     assert not set(wide) & set(seen["on"])  # and none of them runs
     assert _numpy_dispatch({**env, "NPY_DISABLE_CPU_FEATURES": "X86_V3"})["env"] == "X86_V3"
     assert _numpy_dispatch({**env, "NPY_ENABLE_CPU_FEATURES": "X86_V3"})["env"] is None
+
+
+def test_a_second_bootstrap_waits_for_the_first() -> None:
+    """Two jobs started together (two evaluations on a changed checkout) must not both build
+    ros_ws/: their colcon runs collided on the same symlinks. While one bootstrap holds the lock
+    another waits, and returns once it is free."""
+    import fcntl
+
+    lock = REPO / ".tsodso-bootstrap.lock"
+    with lock.open("w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        waiting = subprocess.Popen([str(BOOTSTRAP)], stdout=subprocess.PIPE, text=True)
+        try:
+            with pytest.raises(subprocess.TimeoutExpired):
+                waiting.wait(timeout=5)  # the checkout is built: alone it returns in about 1 s
+        finally:
+            fcntl.flock(held, fcntl.LOCK_UN)
+    out, _ = waiting.communicate(timeout=120)
+    assert waiting.returncode == 0 and "ready" in out
