@@ -141,3 +141,43 @@ def test_the_bound_term_pulls_a_saturated_mean_back() -> None:
     assert plain.abs().max() < 1e-4
     assert (bounded > 0.1).all()
     assert torch.equal(bias_grad((1.0, 20.0)), plain)  # below the limit: no term
+
+
+def test_skipping_the_norms_leaves_the_gradients_bit_for_bit() -> None:
+    """``norms=False`` (every exchange but the logged one) changes nothing a step uses."""
+    pol = ActorCritic(OBS_LAYOUT, seed=4)
+    ep = synthetic_episode(lambda o: pol.step(o, torch.Generator().manual_seed(1)), N, T, 2)
+    batch = make_batch(ep, torch.from_numpy(ep.obs), TrainConfig(seed=0))
+    params = dict(pol.named_parameters())
+    with_norms = per_agent_gradients(pol, params, batch, 0.2, 0.0)
+    without = per_agent_gradients(pol, params, batch, 0.2, 0.0, norms=False)
+    assert without.actor_norm is None and with_norms.actor_norm is not None
+    for name, g in with_norms.grads.items():
+        assert torch.equal(g, without.grads[name])
+    clipped = per_agent_gradients(pol, params, batch, 0.2, 0.0, max_grad_norm=0.01, norms=False)
+    assert clipped.actor_norm is not None  # clipping needs them, so they are computed anyway
+
+
+def test_the_multi_tensor_adam_steps_as_torch_s_default_does() -> None:
+    """grads.adam (foreach kernels, faster over PPO's stacked tensors) gives the bits of the
+    single-tensor loop torch uses by default on the CPU, and keeps its kernels on a resume."""
+    from lapg_trainer.grads import adam, load_adam
+
+    gen = torch.Generator().manual_seed(0)
+    shapes = [(7, 300, 5), (7, 300), (7, 3)]
+    start = [torch.randn(s, generator=gen) for s in shapes]
+    grads = [[torch.randn(s, generator=gen) for s in shapes] for _ in range(4)]
+    runs = []
+    for make in (lambda p: torch.optim.Adam(p, lr=1e-3, eps=1e-5), lambda p: adam(p, 1e-3, 1e-5)):
+        ps = [torch.nn.Parameter(t.clone()) for t in start]
+        opt = make(ps)
+        for gs in grads:
+            for p, g in zip(ps, gs, strict=True):
+                p.grad = g
+            opt.step()
+        runs.append((ps, opt))
+    for a, b, s0 in zip(runs[0][0], runs[1][0], start, strict=True):
+        assert torch.equal(a, b) and not torch.equal(a, s0)  # the same steps, and they moved
+    resumed = adam([torch.nn.Parameter(t.clone()) for t in start], 1e-3, 1e-5)
+    load_adam(resumed, runs[0][1].state_dict())  # a state saved by torch's default Adam
+    assert all(g["foreach"] for g in resumed.param_groups)

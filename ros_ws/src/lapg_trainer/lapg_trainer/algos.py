@@ -39,10 +39,12 @@ from .grads import (
     AgentGradients,
     Batch,
     FlatLayout,
+    adam,
     evaluate_stacked,
     flat_agent_gradients,
     identity_norm_buffers,
     is_actor,
+    load_adam,
     normalise,
     per_agent_gradients,
 )
@@ -233,6 +235,7 @@ class SharedLearner:
             cfg.entropy_coef,
             max_grad_norm=cfg.max_grad_norm,
             mean_bound=cfg.mean_bound,
+            norms=first,  # logged for the first exchange only
         )
         ga, gc = flat_agent_gradients(self.layout, g)
         threshold = self.server.threshold()
@@ -345,11 +348,9 @@ class IndependentLearner:
         self.norm_var = torch.ones(self.n, d, dtype=torch.float64)
         self.norm_count = torch.zeros(self.n, dtype=torch.float64)
         names = list(params)
-        self.actor_opt = torch.optim.Adam(
-            [params[k] for k in names if is_actor(k)], lr=cfg.actor_lr, eps=cfg.adam_eps
-        )
-        self.critic_opt = torch.optim.Adam(
-            [params[k] for k in names if not is_actor(k)], lr=cfg.critic_lr, eps=cfg.adam_eps
+        self.actor_opt = adam([params[k] for k in names if is_actor(k)], cfg.actor_lr, cfg.adam_eps)
+        self.critic_opt = adam(
+            [params[k] for k in names if not is_actor(k)], cfg.critic_lr, cfg.adam_eps
         )
         n_params = sum(int(np.prod(v.shape[1:])) for v in params.values())
         self.upload_bytes = sum(upload_request_bytes(a, n_params) for a in self.agent_ids)
@@ -400,15 +401,21 @@ class IndependentLearner:
                 stacked=True,
                 max_grad_norm=self.cfg.max_grad_norm,
                 mean_bound=self.cfg.mean_bound,
+                norms=k == 0,  # logged for the first exchange only
             )
             for name, p in self.params.items():
                 p.grad = g.grads[name]
-            before = {k: v.detach().clone() for k, v in self.params.items() if is_actor(k)}
+            # the copy a trust region needs (0.44 s an iteration at 16 exchanges): only with one
+            bounded = self.cfg.max_step_norm > 0
+            before = {
+                k: v.detach().clone() for k, v in self.params.items() if bounded and is_actor(k)
+            }
             self.actor_opt.step()
             self.critic_opt.step()
             for p in self.params.values():
                 p.grad = None
-            bound_agent_steps(self.params, before, self.cfg.actor_lr, self.cfg.max_step_norm)
+            if bounded:
+                bound_agent_steps(self.params, before, self.cfg.actor_lr, self.cfg.max_step_norm)
             if k == 0:
                 stats.actor_loss, stats.critic_loss, stats.entropy = _loss_means(g)
                 _norm_stats(stats, g, self.cfg.max_grad_norm)
@@ -474,8 +481,8 @@ class IndependentLearner:
         self.norm_mean = state["norm"]["mean"].clone()
         self.norm_var = state["norm"]["var"].clone()
         self.norm_count = state["norm"]["count"].clone()
-        self.actor_opt.load_state_dict(state["actor_opt"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
+        load_adam(self.actor_opt, state["actor_opt"])
+        load_adam(self.critic_opt, state["critic_opt"])
         self.generator.set_state(state["generator"])
         self.mb_rng.bit_generator.state = state["mb_rng"]
 

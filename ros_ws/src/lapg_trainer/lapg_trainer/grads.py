@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
+from typing import Any
 
 import torch
 from torch.func import functional_call, grad, vmap
@@ -95,6 +96,25 @@ def _numel(shape: Sequence[int]) -> int:
     for s in shape:
         out *= int(s)
     return out
+
+
+def adam(params: Sequence[torch.Tensor], lr: float, eps: float) -> torch.optim.Adam:
+    """Adam over ``params`` with the multi-tensor (``foreach``) kernels.
+
+    On the CPU torch's default is a Python loop of single-tensor updates; the foreach kernels
+    compute the same arithmetic, bit for bit (each element's update is the same sequence of
+    float32 operations), in fewer passes: over PPO's stacked 120 × 250k parameters a step took
+    0.135 s against 0.221 s. (``fused=True`` took 0.035 s but rounds differently.)
+    """
+    return torch.optim.Adam(params, lr=lr, eps=eps, foreach=True)
+
+
+def load_adam(opt: torch.optim.Adam, state: Mapping[str, Any]) -> None:
+    """``opt.load_state_dict`` that keeps :func:`adam`'s kernels: a saved state carries its
+    param groups' options, and a checkpoint written before them would turn foreach off."""
+    opt.load_state_dict(state)
+    for group in opt.param_groups:
+        group["foreach"] = True
 
 
 @dataclass(frozen=True)
@@ -171,8 +191,8 @@ class AgentGradients:
     actor_loss: torch.Tensor  # (n,)
     critic_loss: torch.Tensor  # (n,)
     entropy: torch.Tensor  # (n,)
-    actor_norm: torch.Tensor  # (n,) ||actor gradient|| before clipping
-    critic_norm: torch.Tensor  # (n,) ||critic gradient|| before clipping
+    actor_norm: torch.Tensor | None  # (n,) ||actor gradient|| before clipping (None: not
+    critic_norm: torch.Tensor | None  # (n,) ||critic gradient||      computed, ``norms=False``)
 
 
 def clip_agent_norms(
@@ -217,9 +237,14 @@ def per_agent_gradients(
     stacked: bool = False,
     max_grad_norm: float = 0.0,
     mean_bound: tuple[float, float] = (0.0, 0.0),
+    norms: bool = True,
 ) -> AgentGradients:
     """∇ of every agent's own loss in one ``vmap(grad(...))`` over the agent axis, each agent's
     actor part clipped to ``max_grad_norm`` (:func:`clip_agent_norms`).
+
+    ``norms=False`` skips the per-agent norms where nothing needs them (no clipping, and not the
+    exchange whose norms are logged): over PPO's stacked (120, 250k) gradients they were a
+    memory-bound pass of 65 ms per exchange, 1 s of a 4-epoch × 4-minibatch update.
 
     ``params`` are the shared policy's tensors (``stacked=False``) or stacked per-agent tensors
     (n, *shape) (``stacked=True``). ``model`` gives the architecture (its own weights unused).
@@ -231,7 +256,10 @@ def per_agent_gradients(
     fn = vmap(grad(loss, has_aux=True), in_dims=(0 if stacked else None, 0, 0, 0, 0, 0, 0))
     detached = {k: v.detach() for k, v in params.items()}
     grads, aux = fn(detached, *batch.as_tuple())
-    grads, actor_norm, critic_norm = clip_agent_norms(grads, max_grad_norm)
+    if norms or max_grad_norm > 0:
+        grads, actor_norm, critic_norm = clip_agent_norms(grads, max_grad_norm)
+    else:
+        actor_norm = critic_norm = None
     return AgentGradients(
         grads, aux["actor_loss"], aux["critic_loss"], aux["entropy"], actor_norm, critic_norm
     )

@@ -61,7 +61,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from .grads import FlatLayout, is_actor
+from .grads import FlatLayout, adam, is_actor, load_adam
 
 ThresholdBasis = Literal["gradient", "step"]
 # 5 strings (host, agent_id and the signature's run_id, payload_sha256, signature), k, array
@@ -299,8 +299,8 @@ class LapgServer:
         is_a = set(actor_names(layout))
         actor = [self.params[n] for n in layout.names if n in is_a]
         critic = [self.params[n] for n in layout.names if n not in is_a]
-        self.actor_opt = torch.optim.Adam(actor, lr=actor_lr, eps=adam_eps)
-        self.critic_opt = torch.optim.Adam(critic, lr=critic_lr, eps=adam_eps)
+        self.actor_opt = adam(actor, actor_lr, adam_eps)
+        self.critic_opt = adam(critic, critic_lr, adam_eps)
         self.aggregate_actor = torch.zeros(layout.n_actor, dtype=torch.float64)
         self.aggregate_critic = torch.zeros(layout.n_critic, dtype=torch.float64)
         self.history: list[float] = []  # last D values of the threshold basis, newest last
@@ -382,8 +382,8 @@ class LapgServer:
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        self.actor_opt.load_state_dict(state["actor_opt"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
+        load_adam(self.actor_opt, state["actor_opt"])
+        load_adam(self.critic_opt, state["critic_opt"])
         self.aggregate_actor = state["aggregate_actor"].clone()
         self.aggregate_critic = state["aggregate_critic"].clone()
         self.history = [float(h) for h in state["history"]]
