@@ -13,7 +13,8 @@ update). The estimate of a paper-scale run is 10,000 × the median iteration tim
 against the issue's target of ≤ 2 h.
 
 Rerun: ``.venv/bin/python benchmarks/train_step.py`` (``--iterations 8``, ``--day 2016-03-02``,
-``--algos la-dppo dppo ppo``, ``--torch-threads 1``). Prints a table, then one JSON line.
+``--algos la-dppo dppo ppo``, ``--torch-threads 1``, ``--set train.epochs=4`` and other scenario
+overrides, as ``scripts/train --set``). Prints a table, then one JSON line.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import torch
 
 from lapg_trainer.config import TrainConfig
 from lapg_trainer.train import Trainer, make_env
-from tsodso_core.scenario import load_scenario
+from tsodso_core.scenario import load_scenario, parse_override
 
 SCENARIO = _paths.ROOT / "config/scenarios/ieee33_train.yaml"
 PAPER_ITERATIONS = 10_000
@@ -70,9 +71,12 @@ def main() -> None:
     p.add_argument("--algos", nargs="+", default=["la-dppo", "dppo", "ppo"])
     p.add_argument("--torch-threads", type=int, default=1, help="threads of the rollout")
     p.add_argument("--learn-threads", type=int, default=1, help="threads of the update")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="scenario override"
+    )
     args = p.parse_args()
     torch.set_num_threads(args.torch_threads)
-    scenario = load_scenario(SCENARIO)
+    scenario = load_scenario(SCENARIO, dict(parse_override(kv) for kv in args.set))
     day = dt.date.fromisoformat(args.day)
     t0 = time.perf_counter()
     solved = make_env(scenario, [day]).core.warm_cache([day])
@@ -105,6 +109,7 @@ def main() -> None:
         "n_ticks": results[0]["n_ticks"],
         "torch_threads": args.torch_threads,
         "learn_threads": args.learn_threads,
+        "overrides": " ".join(args.set),
     }
     for r in results:
         key = r["algo"].replace("-", "_")
