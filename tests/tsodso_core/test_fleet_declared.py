@@ -188,3 +188,58 @@ def test_the_plan_known_at_a_tick_reads_no_later_presence(fleets) -> None:
         # an office EV plugged in now is believed to stay until its declared departure
         staying = a.connected[tick] & ~home & (plan.departure_tick > tick + 1)
         assert np.all(ka.connected[tick + 1][staying])
+
+
+def _filtered_fleet(q: float) -> Fleet:
+    stations = [
+        {"name": "home_a", "type": "home", "bus": 18},
+        {"name": "office_a", "type": "office", "bus": 25},
+    ]
+    unc = uncertainty_from_scenario(_scenario(presence_min_share=q, presence_draws=20))
+    return Fleet.from_config({}, stations, N, 4, unc)
+
+
+def test_the_tso_counts_on_an_ev_only_where_it_is_likely_there(fleets, monkeypatch) -> None:
+    """ev.declarations.presence_min_share q: the day ahead keeps a declared plugged-in tick only
+    where the EV is plugged in in at least q of the scenario draws, stays feasible for the
+    TSO's energy check, reads nothing of the realised day, and with it less R̃ can fall on EVs
+    that are really away (the κ they owe)."""
+    from tso_node.errors import EvForecastError
+    from tso_node.inputs import agent_energy_bounds
+
+    _, declared = fleets
+    full = declared.day_ahead(DAY)
+    off = _filtered_fleet(0.0).day_ahead(DAY)
+    for f in dataclasses.fields(full):  # q = 0: the declared forecast, field for field
+        a, b = getattr(full, f.name), getattr(off, f.name)
+        assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b, f.name
+    fleet = _filtered_fleet(0.7)
+    fc = fleet.day_ahead(DAY)
+    share = np.mean([d.connected for d in fleet.scenario_days(DAY, 20)], axis=0)
+    assert not (fc.connected & ~full.connected).any()  # never a tick the driver did not declare
+    dropped = full.connected & ~fc.connected
+    assert dropped.sum() > 0.1 * full.connected.sum()
+    assert (share[dropped] < 0.7).all()
+    kept_evs = (fc.connected == full.connected).all(axis=0)
+    filtered = full.connected & (share >= 0.7)
+    fallback = kept_evs & (filtered != full.connected).any(axis=0)
+    np.testing.assert_array_equal(fc.connected[:, ~kept_evs], filtered[:, ~kept_evs])
+    agent_energy_bounds(fc, TICKS_PER_DAY, False)  # the TSO's own check: no EvForecastError
+    assert fallback.any()  # an EV the shorter window would strand keeps its declared one
+    strand = dataclasses.replace(full, connected=filtered)
+    with pytest.raises(EvForecastError, match="cannot hold the energy"):
+        agent_energy_bounds(strand, TICKS_PER_DAY, False)
+    for f in dataclasses.fields(fc):
+        if f.name != "connected":
+            a, b = getattr(full, f.name), getattr(fc, f.name)
+            assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b, f.name
+    # the realised day does not enter: with it out of reach, the same day ahead
+    real = fleet.day(DAY).connected
+    monkeypatch.setattr(Fleet, "day", lambda *a, **k: pytest.fail("read the realised day"))
+    monkeypatch.setattr(Fleet, "realise", lambda *a, **k: pytest.fail("read the realised day"))
+    np.testing.assert_array_equal(fleet.day_ahead(DAY).connected, fc.connected)
+    assert (fc.connected & ~real).sum() < 0.5 * (full.connected & ~real).sum()
+    with pytest.raises(FleetConfigError, match="presence_min_share"):
+        from tsodso_core.fleet import likely_presence
+
+        likely_presence(full, share, 1.5)

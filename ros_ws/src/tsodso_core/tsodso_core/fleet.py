@@ -529,8 +529,16 @@ class Fleet:
         return self._declared(*_day_key(day), rng)[1]
 
     def day_ahead(self, day: int | dt.date) -> EvFleetForecast:
-        """The TSO's (and every day-ahead planner's) view of the day: the declared sessions."""
-        return self.forecast(self.declared_day(day))
+        """The TSO's (and every day-ahead planner's) view of the day: the declared sessions,
+        with ``ev.declarations.presence_min_share`` q > 0 counted on only where likely
+        (:func:`likely_presence`)."""
+        fc = self.forecast(self.declared_day(day))
+        unc = self.uncertainty
+        if unc is None or unc.presence_min_share <= 0:
+            return fc
+        draws = self.scenario_days(day, unc.presence_draws)
+        share = np.mean([d.connected for d in draws], axis=0)
+        return likely_presence(fc, share, unc.presence_min_share)
 
     def _declared(
         self, day_index: int, date: dt.date | None, rng: np.random.Generator | None
@@ -716,6 +724,63 @@ class Uncertainty:
     #: firm FR: the offer holds over the declared day and this many scenario days
     #: (``ev.declarations.firm_offer_draws``; 0: the declared day alone)
     firm_offer_draws: int = 0
+    #: the TSO counts on an EV at a tick only where it is plugged in in at least this share of
+    #: ``presence_draws`` scenario days (``ev.declarations.presence_min_share``; 0: every
+    #: declared tick, :func:`likely_presence`)
+    presence_min_share: float = 0.0
+    presence_draws: int = 20
+
+
+def likely_presence(
+    forecast: EvFleetForecast, share: np.ndarray, min_share: float
+) -> EvFleetForecast:
+    """The declared forecast with each EV counted on only at ticks where it is plugged in in
+    at least ``min_share`` of the scenario days (``share``: (T, n), their mean of A_{i,t}).
+
+    Why: the TSO schedules R̃ wherever its forecast has an EV plugged in, and an EV that has
+    left earlier (or arrives later) than declared owes κ on it (``ev_agents.dispatch``): on
+    December that was 3,175 GBP of the month's penalty for every method. At a tick where the
+    EV is there with probability p, R̃ earns p·λ^FR and costs (1 − p)·κ. A tick left out is one
+    where the TSO expects the EV neither to charge nor to hold reserve (parked, no travel), as
+    far as the day ahead is concerned; in real time a present EV still charges and holds what
+    its R̃ asks (none there).
+
+    An EV whose declared energies the shorter window could not meet (the TSO's need > reach
+    check, :func:`_energy_feasible`) keeps its declared window, so the day-ahead problem stays
+    feasible. Only the declarations and draws from them enter: nothing of the realised day.
+    """
+    if not 0.0 < min_share <= 1.0:
+        raise FleetConfigError(
+            f"ev.declarations.presence_min_share = {min_share} must be in (0, 1] (0 turns the "
+            "presence filter off)"
+        )
+    likely = forecast.connected & (np.asarray(share) >= min_share)
+    trial = dataclasses.replace(forecast, connected=likely)
+    keep = _energy_feasible(trial)
+    connected = np.where(keep[None, :], likely, forecast.connected)
+    return dataclasses.replace(forecast, connected=connected)
+
+
+def _energy_feasible(fc: EvFleetForecast, tol_kwh: float = 1e-6) -> np.ndarray:
+    """(n,) whether each EV's energies are feasible on ``fc``'s plug-in pattern: the TSO's check
+    (``tso_node.inputs.agent_energy_bounds`` with no end-of-day condition, the provider's
+    default): the energy needed later, charging at full power whenever plugged in, must not
+    exceed the energy reachable. (Repeated here, not imported: the core is below tso_node, and
+    that module is part of the TSO model whose code keys the day-ahead cache.)"""
+    A = np.asarray(fc.connected, bool)
+    T = A.shape[0]
+    gain = fc.efficiency * A * fc.p_max_kw * fc.period_h - np.where(A, 0.0, fc.travel_energy_kwh)
+    dep = np.asarray(fc.departure_energy_kwh, float)
+    lo = np.empty((T + 1, fc.n_agents))
+    hi = np.empty((T + 1, fc.n_agents))
+    lo[T] = fc.e_min_kwh
+    for t in range(T - 1, -1, -1):
+        floor = np.maximum(fc.e_min_kwh, dep[t]) if t > 0 else fc.e_init_kwh
+        lo[t] = np.maximum(floor, lo[t + 1] - gain[t])
+    hi[0] = fc.e_init_kwh
+    for t in range(T):
+        hi[t + 1] = np.minimum(fc.e_max_kwh, hi[t] + gain[t])
+    return ~(lo > hi + tol_kwh).any(axis=0)
 
 
 #: realised − declared arrival (h) where ``ev.declarations.arrival_error_sd_h`` does not say:
@@ -956,7 +1021,14 @@ def uncertainty_from_scenario(scenario: Mapping[str, Any]) -> Uncertainty | None
         )
     sd = float(decl.get("arrival_error_sd_h", ARRIVAL_ERROR_SD_H))
     draws = int(decl.get("firm_offer_draws", 0))
-    return Uncertainty(models[site], site, TruncNormal(0.0, sd, -3.0 * sd, 3.0 * sd), draws)
+    return Uncertainty(
+        models[site],
+        site,
+        TruncNormal(0.0, sd, -3.0 * sd, 3.0 * sd),
+        draws,
+        float(decl.get("presence_min_share", 0.0)),
+        int(decl.get("presence_draws", 20)),
+    )
 
 
 def _bundled(relative: Path) -> Path:

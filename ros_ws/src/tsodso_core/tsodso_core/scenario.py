@@ -176,6 +176,22 @@ SCHEMA: dict[str, Field] = {
                 default=0,
                 min=0,
             ),
+            presence_min_share=Field(
+                float,
+                "the TSO counts on an EV (its charging and its reserve R̃) at a tick only where "
+                "it is plugged in in at least this share of presence_draws scenario days, so "
+                "less R̃ falls on EVs that have left (κ); 0 = every declared tick "
+                "(tsodso_core.fleet.likely_presence)",
+                default=0.0,
+                min=0.0,
+                max=1.0,
+            ),
+            presence_draws=Field(
+                int,
+                "scenario days (Fleet.scenario_days) that presence_min_share is counted over",
+                default=20,
+                min=1,
+            ),
         ),
     ),
     "run": section(
