@@ -140,3 +140,35 @@ def test_admms_dso_and_group_programs_get_cvxpys_data_to_the_bit(admm_programs) 
     ev, grid, groups, buses = admm_programs
     assert_same_data(lambda: _with_values(admm._Dso(grid, buses, ev.horizon), 1))
     assert_same_data(lambda: _with_values(admm._Group([ev.select(groups[0])], [1.0]), 2))
+
+
+def test_a_stalled_program_is_retried_with_more_regularisation() -> None:
+    """day_problem.solve's retries, in order: the tight tolerance, Clarabel's defaults, then a
+    10× static regularisation (the oracle's program that stalled twice on InsufficientProgress
+    solves with it); a program that fails all three still raises. The retry logic only: the
+    problem is a stand-in that records the settings it was asked to solve with."""
+    from tsodso_baselines.day_problem import solve
+
+    class Stalls:
+        def __init__(self, failures: int) -> None:
+            self.failures, self.calls, self.status = failures, [], None
+
+        def solve(self, **kw) -> None:
+            self.calls.append(kw)
+            if len(self.calls) <= self.failures:
+                raise cp.error.SolverError("InsufficientProgress")
+            self.status = "optimal"
+
+    twice = Stalls(2)
+    solve(twice, 1e-7)
+    assert [sorted(k for k in c if k != "solver") for c in twice.calls] == [
+        ["tol_feas", "tol_gap_abs", "tol_gap_rel"],
+        [],
+        ["static_regularization_constant"],
+    ]
+    assert twice.calls[2]["static_regularization_constant"] == 1e-7
+    once = Stalls(0)
+    solve(once, 1e-7)
+    assert len(once.calls) == 1  # a program that solves is solved once, as before
+    with pytest.raises(cp.error.SolverError):
+        solve(Stalls(3), 1e-7)

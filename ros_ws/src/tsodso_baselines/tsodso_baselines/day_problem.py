@@ -408,13 +408,20 @@ def solve(problem: cp.Problem, tol: float = 1e-7) -> float:
     Clarabel is cvxpy's interface with a cheaper first compilation of parametrised programs
     (``clarabel_solver.CLARABEL_SOLVER``: the same data to the bit). A Clarabel failure at the
     tight tolerance (seen on ADMM's proximal programs at large ρ) is retried once at Clarabel's
-    default tolerances (1e-8 gap, 1e-8 feasibility, with its own reduced-accuracy fallback).
+    default tolerances (1e-8 gap, 1e-8 feasibility, with its own reduced-accuracy fallback), and
+    should that stall too, once more with ten times Clarabel's static regularisation (1e-7):
+    the oracle's program of 2016-11-01 under ``ev.declarations.presence_min_share`` 0.7 stopped
+    on InsufficientProgress at a relative gap of 3e-4 both times, and solves with it. A result
+    that needed neither retry is what it was before they existed.
     """
     t0 = time.perf_counter()
     try:
         problem.solve(solver=CLARABEL_SOLVER, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
     except cp.error.SolverError:
-        problem.solve(solver=CLARABEL_SOLVER)
+        try:
+            problem.solve(solver=CLARABEL_SOLVER)
+        except cp.error.SolverError:
+            problem.solve(solver=CLARABEL_SOLVER, static_regularization_constant=1e-7)
     if problem.status not in ("optimal", "optimal_inaccurate"):
         raise RuntimeError(f"the day's program ended {problem.status!r} (Clarabel)")
     return time.perf_counter() - t0
