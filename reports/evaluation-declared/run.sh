@@ -2,7 +2,7 @@
 # reports/evaluation-declared/: every method on the 31 December days under ev.forecast: declared
 # (the drivers' declarations plan the day ahead; the day deviates by the ACN-fitted errors,
 # docs/forecast.md). Each evaluation goes on with the days it lacks (--resume).
-#   reports/evaluation-declared/run.sh [STEP ...]   steps: reference admm firm admm-mpc compare
+#   [PRESENCE=Q] reports/evaluation-declared/run.sh [STEP ...]   steps: reference admm firm admm-mpc compare
 #                                                   firm-pool firm-backup frequency (default: the
 #                                                   first five, in order)
 # Since the TSO stops at a node count (tso.node_limit, the same schedules on any machine) the
@@ -16,8 +16,15 @@ cd "$ROOT"
 ./scripts/bootstrap >&2
 # shellcheck disable=SC1091
 source scripts/env.sh
+# node-limit/ was made before the presence filter existed, i.e. with
+# ev.declarations.presence_min_share 0 (every declared tick counted on), which PRESENCE=0 (the
+# default here) pins; PRESENCE=0.6 (the scenario default since 2026-12-24, reports/presence/)
+# writes presence-0.6/ instead.
+PRESENCE=${PRESENCE:-0}
 OUT=reports/evaluation-declared/node-limit
-D=(--days december --set ev.forecast=declared --resume --no-progress)
+[ "$PRESENCE" != 0 ] && OUT=reports/evaluation-declared/presence-$PRESENCE
+D=(--days december --set ev.forecast=declared --set "ev.declarations.presence_min_share=$PRESENCE"
+  --resume --no-progress)
 SHIPPED=policies/la-dppo-ieee33-120ev-declared-seed0.pt
 PERFECT_TRAINED=policies/la-dppo-ieee33-120ev-seed0.pt
 FIRM_BACKUP_MW=5  # benchmarks/README.md, firm_offer_draws.py: the least B of 2, 5, 10 leaving no period below

@@ -60,7 +60,8 @@ def test_perfect_days_are_their_own_declaration(fleets) -> None:
 def test_the_day_ahead_is_the_declared_day_and_the_day_deviates(fleets) -> None:
     perfect, declared = fleets
     assert declared.forecast_kind == "declared"
-    a, b = perfect.day_ahead(DAY), declared.day_ahead(DAY)
+    a = perfect.day_ahead(DAY)
+    b = declared.forecast(declared.declared_day(DAY))  # before the presence filter
     for name in ("connected", "travel_energy_kwh", "departure_energy_kwh", "e_init_kwh"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     real, plan = declared.day(DAY), declared.declared_day(DAY)
@@ -208,7 +209,7 @@ def test_the_tso_counts_on_an_ev_only_where_it_is_likely_there(fleets, monkeypat
     from tso_node.inputs import agent_energy_bounds
 
     _, declared = fleets
-    full = declared.day_ahead(DAY)
+    full = declared.forecast(declared.declared_day(DAY))
     off = _filtered_fleet(0.0).day_ahead(DAY)
     for f in dataclasses.fields(full):  # q = 0: the declared forecast, field for field
         a, b = getattr(full, f.name), getattr(off, f.name)

@@ -708,6 +708,11 @@ def _end_target(
 # realised sessions: how the day deviates from the drivers' declarations (ev.forecast: declared)
 
 
+#: ``ev.declarations.presence_min_share`` where a scenario does not say (chosen on the November
+#: training days: reports/presence/)
+PRESENCE_MIN_SHARE = 0.6
+
+
 @dataclass(frozen=True)
 class Uncertainty:
     """How a realised day deviates from its declared sessions.
@@ -727,7 +732,7 @@ class Uncertainty:
     #: the TSO counts on an EV at a tick only where it is plugged in in at least this share of
     #: ``presence_draws`` scenario days (``ev.declarations.presence_min_share``; 0: every
     #: declared tick, :func:`likely_presence`)
-    presence_min_share: float = 0.0
+    presence_min_share: float = PRESENCE_MIN_SHARE
     presence_draws: int = 20
 
 
@@ -1026,7 +1031,7 @@ def uncertainty_from_scenario(scenario: Mapping[str, Any]) -> Uncertainty | None
         site,
         TruncNormal(0.0, sd, -3.0 * sd, 3.0 * sd),
         draws,
-        float(decl.get("presence_min_share", 0.0)),
+        float(decl.get("presence_min_share", PRESENCE_MIN_SHARE)),
         int(decl.get("presence_draws", 20)),
     )
 

@@ -181,8 +181,9 @@ SCHEMA: dict[str, Field] = {
                 "the TSO counts on an EV (its charging and its reserve R̃) at a tick only where "
                 "it is plugged in in at least this share of presence_draws scenario days, so "
                 "less R̃ falls on EVs that have left (κ); 0 = every declared tick "
-                "(tsodso_core.fleet.likely_presence)",
-                default=0.0,
+                "(tsodso_core.fleet.likely_presence); 0.6 chosen on the November training "
+                "days (reports/presence)",
+                default=0.6,
                 min=0.0,
                 max=1.0,
             ),
