@@ -407,6 +407,12 @@ class Fleet:
     limits: EvLimits
     #: None: ev.forecast perfect (each day is its own declaration); else how days deviate
     uncertainty: Uncertainty | None = None
+    #: day ordinal -> presence share over the scenario draws (``day_ahead``): every reset of a
+    #: training day would draw the 20 days again (30 ms at 120 EVs, 180 at 700). Not a field
+    #: of ``dataclasses.replace``: a fleet with another seed starts with its own.
+    _presence_share: dict[int, np.ndarray] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     @property
     def n(self) -> int:
@@ -536,8 +542,13 @@ class Fleet:
         unc = self.uncertainty
         if unc is None or unc.presence_min_share <= 0:
             return fc
-        draws = self.scenario_days(day, unc.presence_draws)
-        share = np.mean([d.connected for d in draws], axis=0)
+        key = _day_key(day)[0]
+        share = self._presence_share.get(key)
+        if share is None:
+            draws = self.scenario_days(day, unc.presence_draws)
+            share = np.mean([d.connected for d in draws], axis=0)
+            share.setflags(write=False)
+            self._presence_share[key] = share
         return likely_presence(fc, share, unc.presence_min_share)
 
     def _declared(
