@@ -1,7 +1,7 @@
 """What a trained policy does, in one figure: where its gap to the oracle lies (issue 21, §6).
 
     python -m tsodso_experiments.diagnostics \
-        --policy policies/la-dppo-ieee33-120ev-declared-seed0.pt --days december \
+        --policy policies/la-dppo-ieee33-120ev-presence-seed1.pt --days december \
         --day 2016-12-07 --out reports/learning-bound/diagnostics/la-dppo-seed0
 
 Runs the policy deterministically through the evaluation environment (``evaluate``'s method
