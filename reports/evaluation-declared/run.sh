@@ -27,13 +27,20 @@ D=(--days december --set ev.forecast=declared --set "ev.declarations.presence_mi
   --resume --no-progress)
 SHIPPED=policies/la-dppo-ieee33-120ev-declared-seed0.pt
 PERFECT_TRAINED=policies/la-dppo-ieee33-120ev-seed0.pt
+LEARNING=reports/learning-bound/december
+REFERENCE_POLICIES="$SHIPPED,$PERFECT_TRAINED"
+if [ "$PRESENCE" != 0 ]; then  # the policy and the nine runs trained under the filter
+  SHIPPED=policies/la-dppo-ieee33-120ev-presence-seed1.pt
+  LEARNING=reports/learning-presence/december
+  REFERENCE_POLICIES="policies/la-dppo-ieee33-120ev-declared-seed0.pt,$PERFECT_TRAINED,$SHIPPED"
+fi
 FIRM_BACKUP_MW=5  # benchmarks/README.md, firm_offer_draws.py: the least B of 2, 5, 10 leaving no period below
 steps=("$@")
 [ ${#steps[@]} -eq 0 ] && steps=(reference admm firm admm-mpc compare)
 for step in "${steps[@]}"; do
   case "$step" in
     reference)  # the oracle, the rules and both shipped policies
-      ./scripts/evaluate --policy "oracle,rule:price_following,rule:uncoordinated,$SHIPPED,$PERFECT_TRAINED" \
+      ./scripts/evaluate --policy "oracle,rule:price_following,rule:uncoordinated,$REFERENCE_POLICIES" \
         --out "$OUT/reference" "${D[@]}" ;;
     admm)  # the paper's benchmark: ADMM over 5 reduced joint EV/demand/PV scenarios
       ./scripts/evaluate --policy admm --out "$OUT/admm" "${D[@]}" ;;
@@ -55,7 +62,7 @@ for step in "${steps[@]}"; do
     admm-mpc)  # the same plan re-planned hourly over the shrinking horizon (hours a day here)
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
     compare)
-      python -m tsodso_experiments.compare --learning reports/learning-bound/december \
+      python -m tsodso_experiments.compare --learning "$LEARNING" \
         --away-from "$OUT/reference" \
         --evaluations "$OUT/reference" "$OUT/admm" "$OUT/admm-mpc" --out "$OUT" ;;
     frequency)  # the frequency table: priced, firm per EV and pooled firm FR side by side
