@@ -191,6 +191,13 @@ def test_the_plan_known_at_a_tick_reads_no_later_presence(fleets) -> None:
         assert np.all(ka.connected[tick + 1][staying])
 
 
+def _assert_same_fields(a, b, skip: tuple[str, ...] = ()) -> None:
+    for f in dataclasses.fields(a):
+        if f.name not in skip:
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            assert np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y, f.name
+
+
 def _filtered_fleet(q: float) -> Fleet:
     stations = [
         {"name": "home_a", "type": "home", "bus": 18},
@@ -210,10 +217,7 @@ def test_the_tso_counts_on_an_ev_only_where_it_is_likely_there(fleets, monkeypat
 
     _, declared = fleets
     full = declared.forecast(declared.declared_day(DAY))
-    off = _filtered_fleet(0.0).day_ahead(DAY)
-    for f in dataclasses.fields(full):  # q = 0: the declared forecast, field for field
-        a, b = getattr(full, f.name), getattr(off, f.name)
-        assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b, f.name
+    _assert_same_fields(full, _filtered_fleet(0.0).day_ahead(DAY))  # q = 0: the declared one
     fleet = _filtered_fleet(0.7)
     fc = fleet.day_ahead(DAY)
     share = np.mean([d.connected for d in fleet.scenario_days(DAY, 20)], axis=0)
@@ -230,15 +234,13 @@ def test_the_tso_counts_on_an_ev_only_where_it_is_likely_there(fleets, monkeypat
     strand = dataclasses.replace(full, connected=filtered)
     with pytest.raises(EvForecastError, match="cannot hold the energy"):
         agent_energy_bounds(strand, TICKS_PER_DAY, False)
-    for f in dataclasses.fields(fc):
-        if f.name != "connected":
-            a, b = getattr(full, f.name), getattr(fc, f.name)
-            assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b, f.name
-    # the realised day does not enter: with it out of reach, the same day ahead
+    _assert_same_fields(full, fc, skip=("connected",))
+    # the realised day does not enter: with it out of reach, a fleet that has not memoised the
+    # share draws it again and gives the same day ahead
     real = fleet.day(DAY).connected
     monkeypatch.setattr(Fleet, "day", lambda *a, **k: pytest.fail("read the realised day"))
     monkeypatch.setattr(Fleet, "realise", lambda *a, **k: pytest.fail("read the realised day"))
-    np.testing.assert_array_equal(fleet.day_ahead(DAY).connected, fc.connected)
+    np.testing.assert_array_equal(_filtered_fleet(0.7).day_ahead(DAY).connected, fc.connected)
     assert (fc.connected & ~real).sum() < 0.5 * (full.connected & ~real).sum()
     with pytest.raises(FleetConfigError, match="presence_min_share"):
         from tsodso_core.fleet import likely_presence
