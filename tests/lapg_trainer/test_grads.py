@@ -13,7 +13,13 @@ from ev_agents.observation import OBS_LAYOUT
 from lapg_trainer import ppo
 from lapg_trainer.algos import IndependentLearner, make_batch
 from lapg_trainer.config import TrainConfig
-from lapg_trainer.grads import FlatLayout, flat_agent_gradients, per_agent_gradients
+from lapg_trainer.grads import (
+    ROW_CHUNK,
+    FlatLayout,
+    flat_agent_gradients,
+    per_agent_gradients,
+    row_sq_norms,
+)
 
 pytestmark = pytest.mark.fast
 
@@ -181,3 +187,21 @@ def test_the_multi_tensor_adam_steps_as_torch_s_default_does() -> None:
     resumed = adam([torch.nn.Parameter(t.clone()) for t in start], 1e-3, 1e-5)
     load_adam(resumed, runs[0][1].state_dict())  # a state saved by torch's default Adam
     assert all(g["foreach"] for g in resumed.param_groups)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("rows", [1, 2, ROW_CHUNK, ROW_CHUNK + 1, ROW_CHUNK + 2, 120, 121])
+def test_row_sq_norms_are_vecdot_bit_for_bit(rows: int, threads: int) -> None:
+    """The chunked squared norms decide Condition 1: they must be vecdot's, not a rounding off
+    (a one-row last chunk, which torch sums another way with two threads, is what broke)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        g = torch.Generator().manual_seed(rows)
+        for cols in (300, 40_000, 125_003):
+            x = torch.randn(rows, cols, generator=g)
+            assert torch.equal(row_sq_norms(x), torch.linalg.vecdot(x, x)), (rows, cols)
+        wide = torch.randn(cols, rows, generator=g).T  # a transposed (strided) view
+        assert torch.equal(row_sq_norms(wide), torch.linalg.vecdot(wide, wide))
+    finally:
+        torch.set_num_threads(before)

@@ -91,6 +91,35 @@ class FlatLayout:
         }
 
 
+# Rows per torch.linalg.vecdot call in row_sq_norms, and the row length from which it chunks.
+ROW_CHUNK = 8
+ROW_CHUNK_MIN_COLS = 32_768  # at::internal::GRAIN_SIZE: from it up every chunk reduces in parallel
+
+
+def row_sq_norms(x: torch.Tensor) -> torch.Tensor:
+    """||x_i||² of every row of a 2-D tensor, in x's dtype: ``torch.linalg.vecdot(x, x)`` bit
+    for bit, a few rows at a time.
+
+    vecdot multiplies into an (n, P) temporary and then sums it; over the (120, 125k) gradient
+    rows that is a round trip through memory, 25 ms on one thread, where the same products
+    taken 8 rows at a time stay in cache (3 ms). Every row is summed by the same reduction
+    either way: torch reduces a row alone on one thread, and with several threads splits the
+    long row dimension the same way for every chunk of at least two rows and ``GRAIN_SIZE``
+    elements; a chunk is never one row (a single row's sum takes another path). Shorter rows,
+    and strided views (whose rows torch reduces side by side), are summed in one call.
+    """
+    n = x.shape[0]
+    if x.dim() != 2 or not x.is_contiguous() or n <= ROW_CHUNK or x.shape[1] < ROW_CHUNK_MIN_COLS:
+        return torch.linalg.vecdot(x, x)
+    out = torch.empty(n, dtype=x.dtype)
+    starts = list(range(0, n, ROW_CHUNK))
+    if n - starts[-1] < 2:  # no one-row chunk: the last row joins the chunk before it
+        starts.pop()
+    for i, j in zip(starts, [*starts[1:], n], strict=True):
+        out[i:j] = torch.linalg.vecdot(x[i:j], x[i:j])
+    return out
+
+
 def _numel(shape: Sequence[int]) -> int:
     out = 1
     for s in shape:
@@ -215,7 +244,7 @@ def clip_agent_norms(
         flat = g.flatten(1)
         # summed in float32 (as lapg._row_sq_norms), then float64: no float64 copy of the
         # (n, P) gradients, which took 0.44 s of a 1.3 s update at 120 EVs
-        sq[part] = sq[part] + torch.linalg.vecdot(flat, flat).double()
+        sq[part] = sq[part] + row_sq_norms(flat).double()
     norms = {k: torch.as_tensor(v, dtype=torch.float64).sqrt() for k, v in sq.items()}
     if max_norm <= 0:
         return dict(grads), norms["actor"], norms["critic"]

@@ -61,7 +61,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from .grads import FlatLayout, adam, is_actor, load_adam
+from .grads import FlatLayout, adam, is_actor, load_adam, row_sq_norms
 
 ThresholdBasis = Literal["gradient", "step"]
 # 5 strings (host, agent_id and the signature's run_id, payload_sha256, signature), k, array
@@ -138,7 +138,7 @@ class Selection:
 
 def _row_sq_norms(x: torch.Tensor) -> torch.Tensor:
     """||x_i||² of every row, summed in x's dtype (no square root), as float64."""
-    return torch.linalg.vecdot(x, x).double()
+    return row_sq_norms(x).double()
 
 
 def within_group_sigma2(grads: torch.Tensor, groups: torch.Tensor) -> torch.Tensor:
