@@ -66,3 +66,23 @@ def test_a_bad_split_is_one_clear_error(tmp_path) -> None:
         text=True,
     )
     assert proc.returncode == 2 and "invalid choice: 'june'" in proc.stderr
+
+
+def test_under_firm_fr_a_day_is_warm_with_its_re_plan(tmp_path) -> None:
+    """ev.fr_delivery: firm: warm solves the first round and the re-plan with the EVs' offers,
+    day_state calls the day warm only then, and an episode on it solves nothing more."""
+    firm = ["--set", "ev.fr_delivery=firm"]
+    args = ["--split", "test", "--days", "2016-12-01", "--no-progress", *SET_ARGS, *firm]
+    scenario = load_scenario(SCENARIO, {**OVERRIDES, "ev.fr_delivery": "firm"})
+    provider = DayAheadProvider.from_scenario(scenario, cache_dir=tmp_path / "cache")
+    env = TsoDsoEvEnv(scenario, provider=provider, split="test")
+    day = dt.date(2016, 12, 1)
+    env.core.provider.schedule(env.core.fleet.day_ahead(day), day, env.core.n_ticks)
+    assert day_state(env, day) == "cold"  # the first round alone is not enough
+    out = _warm(tmp_path, *args, "--jobs", "1")
+    assert out["warm_before"] == 0 and out["solved"] == 1 and out["cold_left"] == 0
+    fresh = DayAheadProvider.from_scenario(scenario, cache_dir=tmp_path / "cache")
+    env = TsoDsoEvEnv(scenario, provider=fresh, split="test")
+    assert day_state(env, day) == "warm"
+    env.core.reset_arrays(day=day)
+    assert fresh.n_solves == 0 and fresh.n_replans == 0

@@ -490,6 +490,23 @@ class DayAheadProvider:
         h.update(f"|firm_backup_mw={self.firm_backup_mw!r}".encode())
         return h.hexdigest()
 
+    def _replan_file(self, day: dt.date, key: str) -> Path:
+        return self.cache_dir / f"{day.isoformat()}-replan-{key[:24]}.json"
+
+    def replan_cached(
+        self,
+        forecast: EvFleetForecast,
+        day: dt.date,
+        offer_kw: np.ndarray,
+        n_periods: int | None = None,
+    ) -> bool:
+        """Whether the re-plan of ``day`` with offer R̂ is on disk (its first round must be:
+        a missing one raises, as :meth:`replanned_result` would solve it). Solves nothing."""
+        day = _check_day(day)
+        first_key = self.key(forecast, day, n_periods)
+        key = self.replan_key(first_key, firm_replan.floor_offer_kw(offer_kw))
+        return key in self._replans or self._replan_file(day, key).is_file()
+
     def replanned_result(
         self,
         forecast: EvFleetForecast,
@@ -505,7 +522,7 @@ class DayAheadProvider:
         first = self._result(fc, day, 0, first_key)
         offer = firm_replan.floor_offer_kw(offer_kw)
         key = self.replan_key(first_key, offer)
-        path = self.cache_dir / f"{day.isoformat()}-replan-{key[:24]}.json"
+        path = self._replan_file(day, key)
         memo = self._replans.get(key)
         if memo is None:
             memo = self._load_replan(path, key)

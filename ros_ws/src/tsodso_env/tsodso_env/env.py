@@ -295,11 +295,30 @@ class VectorEnvCore:
         return day
 
     def warm_cache(self, days: Sequence[dt.date] | None = None) -> int:
-        """Solve (or load) the day-ahead schedule of each day; returns how many were solved."""
-        before = self.provider.n_solves
+        """Solve (or load) the day-ahead schedule of each day, and under firm FR its re-plan
+        with the EVs' offers; returns how many solves (commitments and re-plans) it took."""
+        p = self.provider
+        before = p.n_solves + p.n_replans
         for d in self._check_days(days) if days is not None else self.days:
-            self.provider.schedule(self.fleet.day_ahead(d), d, self.n_ticks)
-        return self.provider.n_solves - before
+            schedule = p.schedule(self.fleet.day_ahead(d), d, self.n_ticks)
+            if self.fr_delivery == "firm":
+                offer = self.firm_offer(d, schedule)
+                p.replanned_schedule(self.fleet.day_ahead(d), d, offer, self.n_ticks)
+        return p.n_solves + p.n_replans - before
+
+    def firm_offer(
+        self, day: dt.date, schedule: DaySchedule, fleet_day: FleetDay | None = None
+    ) -> np.ndarray:
+        """Firm FR: what the EVs offer against the first round's R̃ (``FleetDay.firm_offer_kw``),
+        from the declarations' draws (``Fleet.firm_offer_days``), per EV or per host pool."""
+        if fleet_day is None:
+            fleet_day = FleetDay(
+                self.fleet.limits, self.fleet.day(day), declared=self.fleet.declared_day(day)
+            )
+        draws = self.fleet.firm_offer_days(day)
+        return fleet_day.firm_offer_kw(
+            schedule.fr_scheduled_kw, self.n_ticks, draws, self.firm_pools()
+        )
 
     def firm_pools(self) -> list[np.ndarray] | None:
         """The EVs each EV host answers for together under ``ev.firm_pool: host`` (the hosts
@@ -336,10 +355,8 @@ class VectorEnvCore:
             raise RuntimeError("the provider returned a schedule for other agents or horizon")
         fleet_day = FleetDay(self.fleet.limits, plan, declared=self.fleet.declared_day(day))
         if self.fr_delivery == "firm":  # the EVs offer, the TSO re-plans, the EVs hold that
-            r_first = schedule.fr_scheduled_kw
             pools = self.firm_pools()
-            draws = self.fleet.firm_offer_days(day)
-            offer = fleet_day.firm_offer_kw(r_first, self.n_ticks, draws, pools)
+            offer = self.firm_offer(day, schedule, fleet_day)
             forecast = self.fleet.day_ahead(day)
             schedule = self.provider.replanned_schedule(forecast, day, offer, self.n_ticks)
             home = self.fleet.station_type == HOME

@@ -6,7 +6,9 @@ parallel processes.
 
 Training draws a day per episode; a day whose FC-UC is not cached costs a commitment solve in the
 middle of training, and ``scripts/train --warm-only`` trains only on the cached days, so a
-training campaign warms the cache first (``reports/learning/train_runs.sh`` does). Each of
+training campaign warms the cache first (``reports/learning/train_runs.sh`` does). Under
+``ev.fr_delivery: firm`` a day is warm when its re-plan with the EVs' offers is cached too (a
+training episode under firm FR needs both). Each of
 ``--jobs`` processes solves every ``jobs``-th cold day (FC-UC, SCIP then Clarabel) into the cache
 (``--cache-dir``, else ``$TSODSO_CACHE_DIR`` or ~/.cache/tsodso/day_ahead); days the TSO proves
 infeasible are remembered there too. The last line printed is one JSON object: days, already
@@ -36,14 +38,21 @@ SPLITS = ("train", "test", "all")
 
 
 def day_state(env: TsoDsoEvEnv, day: dt.date) -> str:
-    """'warm' (schedule cached), 'infeasible' (proven, cached) or 'cold' (needs a solve)."""
+    """'warm' (schedule cached, and under firm FR its re-plan), 'infeasible' (proven, cached)
+    or 'cold' (needs a solve)."""
     core = env.core
     provider = core.provider
-    key = provider.key(core.fleet.day_ahead(day), day, core.n_ticks)
+    forecast = core.fleet.day_ahead(day)
+    key = provider.key(forecast, day, core.n_ticks)
     path = provider.cache_file(key, day)
     if path.with_suffix(".infeasible").exists():
         return "infeasible"
-    return "warm" if path.exists() else "cold"
+    if not path.exists():
+        return "cold"
+    if core.fr_delivery != "firm":
+        return "warm"
+    offer = core.firm_offer(day, provider.schedule(forecast, day, core.n_ticks))
+    return "warm" if provider.replan_cached(forecast, day, offer, core.n_ticks) else "cold"
 
 
 def _env(scenario: dict[str, Any], split: str, cache_dir: str | None) -> TsoDsoEvEnv:
