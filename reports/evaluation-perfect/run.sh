@@ -10,7 +10,13 @@
 # committed on 2026-12-18); admm, firm, admm-mpc: into admm/, firm/, admm-mpc/ (each resumable);
 # learned: the declared-trained LA-DPPO and DPPO seeds of reports/learning-bound/ (its kept
 # policies; PPO's policy sets are not kept) into learned/<algo>-seed<k>/; compare: the table
-# (table.md, summary.json) over the days every folder has.
+# (table.md, summary.json) over the days every folder has. LEARNED_FROM and LEARNED_TO name
+# another set: the policy files (*.pt) of a folder, or the finished runs (policy.pt,
+# ppo_policies.pt) of a runs folder, each into LEARNED_TO/<algo>-seed<k>/ (as train.json says),
+# e.g. LEARNED_FROM=runs/learning-presence LEARNED_TO=learned-presence (LA-DPPO and DPPO
+# trained under the default settings) or LEARNED_FROM=runs/learning-ppo/e4m4lr1e-4
+# LEARNED_TO=learned-ppo; compare then reads LEARNED_TO and writes compare-presence/ (the
+# suffix of LEARNED_TO) beside compare/.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
@@ -20,6 +26,8 @@ source scripts/env.sh
 OUT=reports/evaluation-perfect
 D=(--days december --set ev.forecast=perfect --resume --no-progress)
 PERFECT_TRAINED=policies/la-dppo-ieee33-120ev-seed0.pt
+LEARNED_FROM=${LEARNED_FROM:-reports/learning-bound/policies}
+LEARNED_TO=$OUT/${LEARNED_TO:-learned}
 steps=("$@")
 [ ${#steps[@]} -eq 0 ] && steps=(reference)
 for step in "${steps[@]}"; do
@@ -36,16 +44,26 @@ for step in "${steps[@]}"; do
     admm-mpc)  # re-plans correct only for the feeder's scenarios here
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
     learned)
-      for pt in reports/learning-bound/policies/*.pt; do
-        ./scripts/evaluate --policy "$pt" --out "$OUT/learned/$(basename "$pt" .pt)" "${D[@]}"
-      done ;;
+      if compgen -G "$LEARNED_FROM/*.pt" > /dev/null; then
+        for pt in "$LEARNED_FROM"/*.pt; do
+          ./scripts/evaluate --policy "$pt" --out "$LEARNED_TO/$(basename "$pt" .pt)" "${D[@]}"
+        done
+      else  # a runs folder: each finished run under its algorithm and seed
+        for tj in "$LEARNED_FROM"/*/train.json; do
+          dir=$(dirname "$tj")
+          pt=$(ls "$dir"/policy.pt "$dir"/ppo_policies.pt 2>/dev/null | head -1 || true)
+          [ -n "$pt" ] || { echo "run.sh: $dir has not finished; skipped" >&2; continue; }
+          name=$(python3 -c "import json,sys; c=json.load(open(sys.argv[1]))['config']; print(f\"{c['algo']}-seed{c['seed']}\")" "$tj")
+          ./scripts/evaluate --policy "$pt" --out "$LEARNED_TO/$name" "${D[@]}"
+        done
+      fi ;;
     compare)
       evals=("$OUT")
       for sub in admm admm-mpc; do [ -f "$OUT/$sub/evaluation.csv" ] && evals+=("$OUT/$sub"); done
       # --away-from: the reference rows predate the penalty of EVs away (0 under perfect: no EV
       # is scheduled while away), so admm/'s rows of the same days give it
-      python -m tsodso_experiments.compare --learning "$OUT/learned" --evaluations "${evals[@]}" \
-        --away-from "$OUT/admm" --out "$OUT/compare" ;;
+      python -m tsodso_experiments.compare --learning "$LEARNED_TO" --evaluations "${evals[@]}" \
+        --away-from "$OUT/admm" --out "$OUT/compare${LEARNED_TO#"$OUT"/learned}" ;;
     frequency)  # priced and per-EV firm FR side by side (compare/frequency.md)
       python -m tsodso_experiments.frequency --folder "priced=$OUT" --folder "firm, per EV=$OUT/firm" \
         --methods "oracle,rule:price_following,$PERFECT_TRAINED" --out "$OUT/compare" ;;
