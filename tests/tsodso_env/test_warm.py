@@ -68,6 +68,7 @@ def test_a_bad_split_is_one_clear_error(tmp_path) -> None:
     assert proc.returncode == 2 and "invalid choice: 'june'" in proc.stderr
 
 
+@pytest.mark.full  # a commitment, a re-plan and a subprocess: about 20 s
 def test_under_firm_fr_a_day_is_warm_with_its_re_plan(tmp_path) -> None:
     """ev.fr_delivery: firm: warm solves the first round and the re-plan with the EVs' offers,
     day_state calls the day warm only then, and an episode on it solves nothing more."""
