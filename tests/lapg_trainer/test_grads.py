@@ -203,5 +203,7 @@ def test_row_sq_norms_are_vecdot_bit_for_bit(rows: int, threads: int) -> None:
             assert torch.equal(row_sq_norms(x), torch.linalg.vecdot(x, x)), (rows, cols)
         wide = torch.randn(cols, rows, generator=g).T  # a transposed (strided) view
         assert torch.equal(row_sq_norms(wide), torch.linalg.vecdot(wide, wide))
+        actor = torch.randn(rows, 2 * cols, generator=g)[:, :cols]  # rows sliced from wider ones
+        assert torch.equal(row_sq_norms(actor), torch.linalg.vecdot(actor, actor))
     finally:
         torch.set_num_threads(before)

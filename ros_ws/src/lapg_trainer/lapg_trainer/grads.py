@@ -105,11 +105,12 @@ def row_sq_norms(x: torch.Tensor) -> torch.Tensor:
     taken 8 rows at a time stay in cache (3 ms). Every row is summed by the same reduction
     either way: torch reduces a row alone on one thread, and with several threads splits the
     long row dimension the same way for every chunk of at least two rows and ``GRAIN_SIZE``
-    elements; a chunk is never one row (a single row's sum takes another path). Shorter rows,
-    and strided views (whose rows torch reduces side by side), are summed in one call.
+    elements; a chunk is never one row (a single row's sum takes another path). Rows may be
+    a column slice of a wider tensor (the actor's part of the flat gradients). Shorter rows, and
+    views whose rows are strided (which torch reduces side by side), are summed in one call.
     """
     n = x.shape[0]
-    if x.dim() != 2 or not x.is_contiguous() or n <= ROW_CHUNK or x.shape[1] < ROW_CHUNK_MIN_COLS:
+    if x.dim() != 2 or x.stride(1) != 1 or n <= ROW_CHUNK or x.shape[1] < ROW_CHUNK_MIN_COLS:
         return torch.linalg.vecdot(x, x)
     out = torch.empty(n, dtype=x.dtype)
     starts = list(range(0, n, ROW_CHUNK))
