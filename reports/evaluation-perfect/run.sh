@@ -44,6 +44,10 @@ for step in "${steps[@]}"; do
     admm-mpc)  # re-plans correct only for the feeder's scenarios here
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
     learned)
+      compgen -G "$LEARNED_FROM/*.pt" > /dev/null || compgen -G "$LEARNED_FROM/*/train.json" > /dev/null || {
+        echo "run.sh: LEARNED_FROM=$LEARNED_FROM holds no *.pt and no run folders (*/train.json): name a policies folder or a runs folder" >&2
+        exit 2
+      }
       if compgen -G "$LEARNED_FROM/*.pt" > /dev/null; then
         for pt in "$LEARNED_FROM"/*.pt; do
           ./scripts/evaluate --policy "$pt" --out "$LEARNED_TO/$(basename "$pt" .pt)" "${D[@]}"
