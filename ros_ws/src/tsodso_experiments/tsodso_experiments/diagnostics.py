@@ -2,7 +2,7 @@
 
     python -m tsodso_experiments.diagnostics \
         --policy policies/la-dppo-ieee33-120ev-presence-seed1.pt --days december \
-        --day 2016-12-07 --out reports/learning-bound/diagnostics/la-dppo-seed0
+        --day 2016-12-07 --out reports/learning-presence/diagnostics/la-dppo-seed1
 
 Runs the policy deterministically through the evaluation environment (``evaluate``'s method
 loading, observation layout and settlement) on ``--days`` and, on ``--day``, the oracle beside
