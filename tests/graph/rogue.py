@@ -15,10 +15,13 @@ gave them (sign flipped: within each charger's limit, so only the signature can 
 * ``replay``: with ``--replay BAG``, a dispatch of the host that was validly signed in an earlier
   run (read from that run's graph.mcap), sent unchanged for its tick.
 
-With run.security off (no signatures to copy) the same forgeries go out unsigned. It subscribes
-to /clock and /dso/grid_state (so a DSO can wait for it, ``run.wait_for_nodes``), prints
-``matched the DSO`` once the DSO's reader and writers are seen (a test then starts the hosts)
-and, on SIGINT/SIGTERM, one JSON line with the counts it published.
+With run.security off (no signatures to copy) the same forgeries go out unsigned. It prints
+``matched the DSO`` once the DSO's reader and writers are seen (a test then starts the hosts).
+Only once its reader of /ev/dispatch is matched with the impersonated host's writer does it
+subscribe to /clock and /dso/grid_state, so a DSO that waits for it (``run.wait_for_nodes``)
+opens tick 0 only when the rogue cannot miss the host's dispatches: a short day ends in a
+fraction of a second, sooner than discovery between two machines under load. On
+SIGINT/SIGTERM it prints one JSON line with the counts it published.
 """
 
 from __future__ import annotations
@@ -129,19 +132,30 @@ def main() -> int:
             publish(recorded[nxt])
             sent["replay"] += 1
 
-    node.create_subscription(EvDispatch, "/ev/dispatch", on_dispatch, RELIABLE)
-    node.create_subscription(Clock, "/clock", lambda _: None, RELIABLE)
-    node.create_subscription(GridState, "/dso/grid_state", lambda _: None, RELIABLE)
+    sub = node.create_subscription(EvDispatch, "/ev/dispatch", on_dispatch, RELIABLE)
+
+    def host_matched() -> bool:
+        """The host's writer is seen and every writer of /ev/dispatch (the rogue's own too) is
+        matched with the rogue's reader."""
+        writers = node.get_publishers_info_by_topic("/ev/dispatch")
+        names = {i.node_name for i in writers}
+        return args.impersonate in names and sub.get_publisher_count() >= len(writers)
+
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
-    matched = False
+    matched = listening = False
     try:
         while not stop:
             rclpy.spin_once(node, timeout_sec=0.1)
             if not matched and pub.get_subscription_count() > 0 and node.count_publishers("/clock"):
                 matched = True
                 print("matched the DSO", flush=True)
+            if not listening and host_matched():
+                listening = True
+                node.create_subscription(Clock, "/clock", lambda _: None, RELIABLE)
+                node.create_subscription(GridState, "/dso/grid_state", lambda _: None, RELIABLE)
+                print(f"matched {args.impersonate}", flush=True)
     finally:
         print(json.dumps(sent), flush=True)
         node.destroy_node()

@@ -39,6 +39,12 @@ ROGUE = Path(__file__).with_name("rogue.py")
 N_TICKS = 6
 VICTIM = "ev_host_home"
 LOCAL = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+WAIT_FOR_ROGUE = (
+    "--set",
+    "run.wait_for_nodes=[rogue_participant]",
+    "--set",
+    "run.wait_for_subscribers_s=180",
+)
 
 
 def _day(tmp_path: Path, name: str, *extra: str) -> Path:
@@ -86,7 +92,9 @@ def test_a_rogue_that_copies_a_host_is_rejected_and_the_day_is_unchanged(
     argv += ["--key", f"{tmp_path / 'rogue_keys'},rogue", "--replay", str(earlier / "graph.mcap")]
     rogue = Proc(topo.wrap(topo.host(2), argv), env_for(env), tmp_path / "rogue.log")
     args = ("--ticks", str(N_TICKS), *SHORT_DAY)
-    run = EdgeRun(topo, args, tmp_path / "edge", env, core_args=("--verbose",), start_hosts=False)
+    # tick 0 waits for the rogue, which listens only once it has the victim's writer matched
+    core = ("--verbose", *WAIT_FOR_ROGUE)
+    run = EdgeRun(topo, args, tmp_path / "edge", env, core_args=core, start_hosts=False)
     try:
         _wait_matched(rogue, lambda: run.core.proc.poll() is None)
         run.start_hosts()
@@ -124,8 +132,7 @@ def test_without_signatures_the_forgery_is_settled_and_the_host_says_so(
     argv = [sys.executable, "-u", str(ROGUE), "--impersonate", VICTIM]
     rogue = Proc(argv, env_for(LOCAL), tmp_path / "rogue.log")
     try:
-        wait = ("--set", "run.wait_for_nodes=[rogue_participant]")  # tick 0 waits for it
-        args = ("--ticks", str(N_TICKS), *SHORT_DAY, *off, *wait)
+        args = ("--ticks", str(N_TICKS), *SHORT_DAY, *off, *WAIT_FOR_ROGUE)  # tick 0 waits
         run = Proc(
             launch_argv(*args, out_dir=tmp_path / "off"), env_for(LOCAL), tmp_path / "off.log"
         )
