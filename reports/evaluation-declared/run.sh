@@ -29,9 +29,11 @@ SHIPPED=policies/la-dppo-ieee33-120ev-declared-seed0.pt
 PERFECT_TRAINED=policies/la-dppo-ieee33-120ev-seed0.pt
 LEARNING=reports/learning-bound/december
 REFERENCE_POLICIES="$SHIPPED,$PERFECT_TRAINED"
+PPO_LEARNING=""
 if [ "$PRESENCE" != 0 ]; then  # the policy and the nine runs trained under the filter
   SHIPPED=policies/la-dppo-ieee33-120ev-presence-seed1.pt
   LEARNING=reports/learning-presence/december
+  PPO_LEARNING=reports/learning-ppo/e4m4lr1e-4/december  # reports/learning-ppo/run.sh 800 4 4 1e-4
   REFERENCE_POLICIES="policies/la-dppo-ieee33-120ev-declared-seed0.pt,$PERFECT_TRAINED,$SHIPPED"
 fi
 FIRM_BACKUP_MW=5  # benchmarks/README.md, firm_offer_draws.py: the least B of 2, 5, 10 leaving no period below
@@ -61,8 +63,10 @@ for step in "${steps[@]}"; do
         --set ev.firm_pool_margin=0.6 --set tso.firm_backup_mw=$FIRM_BACKUP_MW "${D[@]}" ;;
     admm-mpc)  # the same plan re-planned hourly over the shrinking horizon (hours a day here)
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
-    compare)
-      python -m tsodso_experiments.compare --learning "$LEARNING" \
+    compare)  # under the filter also independent PPO (4 epochs x 4 minibatches) where evaluated
+      learning=(--learning "$LEARNING")
+      [ -n "$PPO_LEARNING" ] && [ -d "$PPO_LEARNING" ] && learning+=(--learning "$PPO_LEARNING")
+      python -m tsodso_experiments.compare "${learning[@]}" \
         --away-from "$OUT/reference" \
         --evaluations "$OUT/reference" "$OUT/admm" "$OUT/admm-mpc" --out "$OUT" ;;
     frequency)  # the frequency table: priced, firm per EV and pooled firm FR side by side

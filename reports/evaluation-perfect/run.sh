@@ -16,7 +16,9 @@
 # e.g. LEARNED_FROM=runs/learning-presence LEARNED_TO=learned-presence (LA-DPPO and DPPO
 # trained under the default settings) or LEARNED_FROM=runs/learning-ppo/e4m4lr1e-4
 # LEARNED_TO=learned-ppo; compare then reads LEARNED_TO and writes compare-presence/ (the
-# suffix of LEARNED_TO) beside compare/.
+# suffix of LEARNED_TO) beside compare/. EXTRA_LEARNED (space-separated folders of
+# <algo>-seed<k> evaluations) joins compare's table, e.g. LEARNED_TO=learned-presence
+# EXTRA_LEARNED=reports/evaluation-perfect/learned-ppo: PPO's rows beside LA-DPPO's and DPPO's.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
@@ -66,7 +68,9 @@ for step in "${steps[@]}"; do
       for sub in admm admm-mpc; do [ -f "$OUT/$sub/evaluation.csv" ] && evals+=("$OUT/$sub"); done
       # --away-from: the reference rows predate the penalty of EVs away (0 under perfect: no EV
       # is scheduled while away), so admm/'s rows of the same days give it
-      python -m tsodso_experiments.compare --learning "$LEARNED_TO" --evaluations "${evals[@]}" \
+      learning=(--learning "$LEARNED_TO")
+      for extra in ${EXTRA_LEARNED:-}; do learning+=(--learning "$extra"); done
+      python -m tsodso_experiments.compare "${learning[@]}" --evaluations "${evals[@]}" \
         --away-from "$OUT/admm" --out "$OUT/compare${LEARNED_TO#"$OUT"/learned}" ;;
     frequency)  # priced and per-EV firm FR side by side (compare/frequency.md)
       python -m tsodso_experiments.frequency --folder "priced=$OUT" --folder "firm, per EV=$OUT/firm" \
