@@ -3,8 +3,12 @@
 # (the drivers' declarations plan the day ahead; the day deviates by the ACN-fitted errors,
 # docs/forecast.md). Each evaluation goes on with the days it lacks (--resume).
 #   [PRESENCE=Q] reports/evaluation-declared/run.sh [STEP ...]   steps: reference admm firm admm-mpc compare
-#                                                   firm-pool firm-backup frequency (default: the
-#                                                   first five, in order)
+#                                                   firm-pool firm-backup frequency firm-learned
+#                                                   firm-admm firm-compare (default: the first
+#                                                   five, in order)
+# firm-learned evaluates the finished training runs of FIRM_RUNS (runs folders, their policies
+# not all kept in reports/) under per-EV firm FR; firm-compare writes firm-compare/table.md, every
+# method under firm FR as compare writes it for priced FR.
 # Since the TSO stops at a node count (tso.node_limit, the same schedules on any machine) the
 # month is re-run into node-limit/; the folders beside it were made with the 30-s stop.
 # The learned policies come from reports/learning/train_runs.sh 800 runs/learning-bound
@@ -30,12 +34,16 @@ PERFECT_TRAINED=policies/la-dppo-ieee33-120ev-seed0.pt
 LEARNING=reports/learning-bound/december
 REFERENCE_POLICIES="$SHIPPED,$PERFECT_TRAINED"
 PPO_LEARNING=""
+FIRM_RUNS_DEFAULT=runs/learning-bound
 if [ "$PRESENCE" != 0 ]; then  # the policy and the nine runs trained under the filter
   SHIPPED=policies/la-dppo-ieee33-120ev-presence-seed1.pt
   LEARNING=reports/learning-presence/december
   PPO_LEARNING=reports/learning-ppo/e4m4lr1e-4/december  # reports/learning-ppo/run.sh 800 4 4 1e-4
+  FIRM_RUNS_DEFAULT="runs/learning-presence runs/learning-ppo/e4m4lr1e-4"
   REFERENCE_POLICIES="policies/la-dppo-ieee33-120ev-declared-seed0.pt,$PERFECT_TRAINED,$SHIPPED"
 fi
+FIRM_RUNS=${FIRM_RUNS:-$FIRM_RUNS_DEFAULT}
+FIRM=(--set ev.fr_delivery=firm)
 FIRM_BACKUP_MW=5  # benchmarks/README.md, firm_offer_draws.py: the least B of 2, 5, 10 leaving no period below
 steps=("$@")
 [ ${#steps[@]} -eq 0 ] && steps=(reference admm firm admm-mpc compare)
@@ -49,7 +57,7 @@ for step in "${steps[@]}"; do
     firm)  # firm FR: the hosts offer what their EVs can hold by their declarations, the TSO
       # re-plans with the offers; the frequency table's second half
       ./scripts/evaluate --policy "oracle,rule:price_following,$SHIPPED" --out "$OUT/firm" \
-        --set ev.fr_delivery=firm "${D[@]}" ;;
+        "${FIRM[@]}" "${D[@]}" ;;
     firm-pool)  # firm FR answered for by each host (ev.firm_pool: host) with the settings chosen
       # on four November training days (benchmarks/firm_offer_draws.py): offers over 20 draws,
       # the EVs' energies planned for a 60 % margin above the award
@@ -75,7 +83,19 @@ for step in "${steps[@]}"; do
         --folder "firm, pooled by host (20 draws, margin 0.6)=$OUT/firm-pool" \
         --folder "firm, pooled, units holding $FIRM_BACKUP_MW MW against a shortfall=$OUT/firm-backup" \
         --methods "oracle,rule:price_following,$SHIPPED" --out "$OUT" ;;
-    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare firm-pool firm-backup frequency)" >&2
+    firm-learned)  # the learned methods' seeds under per-EV firm FR (as the firm step)
+      for runs in $FIRM_RUNS; do
+        reports/learning/evaluate_runs.sh "$runs" "$OUT/firm-learned" "${FIRM[@]}" "${D[@]}"
+      done ;;
+    firm-admm)  # the other rule and the planners under per-EV firm FR (they plan R within the
+      # EVs' offers R̂)
+      ./scripts/evaluate --policy rule:uncoordinated,admm,admm-mpc --out "$OUT/firm-admm" "${FIRM[@]}" "${D[@]}" ;;
+    firm-compare)
+      evals=("$OUT/firm")
+      [ -f "$OUT/firm-admm/evaluation.csv" ] && evals+=("$OUT/firm-admm")
+      python -m tsodso_experiments.compare --learning "$OUT/firm-learned" \
+        --evaluations "${evals[@]}" --out "$OUT/firm-compare" ;;
+    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare firm-pool firm-backup frequency firm-learned firm-admm firm-compare)" >&2
        exit 2 ;;
   esac
 done

@@ -4,7 +4,8 @@
 # (reports/README.md, "On another machine"). tests/tsodso_experiments/test_perfect_reproduces.py
 # re-evaluates one day of the reference step.
 #   reports/evaluation-perfect/run.sh [STEP ...]   steps: reference admm firm admm-mpc learned
-#                                                  compare frequency (default: reference, the
+#                                                  compare frequency firm-learned firm-admm
+#                                                  firm-compare (default: reference, the
 #                                                  committed table)
 # reference: the oracle, the policy trained under perfect and the rules, into this folder (as
 # committed on 2026-12-18); admm, firm, admm-mpc: into admm/, firm/, admm-mpc/ (each resumable);
@@ -19,6 +20,10 @@
 # suffix of LEARNED_TO) beside compare/. EXTRA_LEARNED (space-separated folders of
 # <algo>-seed<k> evaluations) joins compare's table, e.g. LEARNED_TO=learned-presence
 # EXTRA_LEARNED=reports/evaluation-perfect/learned-ppo: PPO's rows beside LA-DPPO's and DPPO's.
+# firm-learned, firm-admm: the finished runs of FIRM_RUNS (runs folders; default the LA-DPPO,
+# DPPO and PPO runs trained under the default settings) and the planners under per-EV firm FR,
+# into firm-learned/ and firm-admm/; firm-compare: firm-compare/table.md, every method under
+# firm FR.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
@@ -30,6 +35,8 @@ D=(--days december --set ev.forecast=perfect --resume --no-progress)
 PERFECT_TRAINED=policies/la-dppo-ieee33-120ev-seed0.pt
 LEARNED_FROM=${LEARNED_FROM:-reports/learning-bound/policies}
 LEARNED_TO=$OUT/${LEARNED_TO:-learned}
+FIRM_RUNS=${FIRM_RUNS:-runs/learning-presence runs/learning-ppo/e4m4lr1e-4}
+FIRM=(--set ev.fr_delivery=firm)
 steps=("$@")
 [ ${#steps[@]} -eq 0 ] && steps=(reference)
 for step in "${steps[@]}"; do
@@ -42,7 +49,18 @@ for step in "${steps[@]}"; do
       ./scripts/evaluate --policy admm,admm-perfect --out "$OUT/admm" "${D[@]}" ;;
     firm)
       ./scripts/evaluate --policy "oracle,rule:price_following,$PERFECT_TRAINED" \
-        --out "$OUT/firm" --set ev.fr_delivery=firm "${D[@]}" ;;
+        --out "$OUT/firm" "${FIRM[@]}" "${D[@]}" ;;
+    firm-learned)
+      for runs in $FIRM_RUNS; do
+        reports/learning/evaluate_runs.sh "$runs" "$OUT/firm-learned" "${FIRM[@]}" "${D[@]}"
+      done ;;
+    firm-admm)
+      ./scripts/evaluate --policy rule:uncoordinated,admm,admm-mpc --out "$OUT/firm-admm" "${FIRM[@]}" "${D[@]}" ;;
+    firm-compare)
+      evals=("$OUT/firm")
+      [ -f "$OUT/firm-admm/evaluation.csv" ] && evals+=("$OUT/firm-admm")
+      python -m tsodso_experiments.compare --learning "$OUT/firm-learned" \
+        --evaluations "${evals[@]}" --out "$OUT/firm-compare" ;;
     admm-mpc)  # re-plans correct only for the feeder's scenarios here
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
     learned)
@@ -55,13 +73,7 @@ for step in "${steps[@]}"; do
           ./scripts/evaluate --policy "$pt" --out "$LEARNED_TO/$(basename "$pt" .pt)" "${D[@]}"
         done
       else  # a runs folder: each finished run under its algorithm and seed
-        for tj in "$LEARNED_FROM"/*/train.json; do
-          dir=$(dirname "$tj")
-          pt=$(ls "$dir"/policy.pt "$dir"/ppo_policies.pt 2>/dev/null | head -1 || true)
-          [ -n "$pt" ] || { echo "run.sh: $dir has not finished; skipped" >&2; continue; }
-          name=$(python3 -c "import json,sys; c=json.load(open(sys.argv[1]))['config']; print(f\"{c['algo']}-seed{c['seed']}\")" "$tj")
-          ./scripts/evaluate --policy "$pt" --out "$LEARNED_TO/$name" "${D[@]}"
-        done
+        reports/learning/evaluate_runs.sh "$LEARNED_FROM" "$LEARNED_TO" "${D[@]}"
       fi ;;
     compare)
       evals=("$OUT")
@@ -75,7 +87,7 @@ for step in "${steps[@]}"; do
     frequency)  # priced and per-EV firm FR side by side (compare/frequency.md)
       python -m tsodso_experiments.frequency --folder "priced=$OUT" --folder "firm, per EV=$OUT/firm" \
         --methods "oracle,rule:price_following,$PERFECT_TRAINED" --out "$OUT/compare" ;;
-    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc learned compare frequency)" >&2
+    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc learned compare frequency firm-learned firm-admm firm-compare)" >&2
        exit 2 ;;
   esac
 done
