@@ -83,18 +83,8 @@ for step in "${steps[@]}"; do
         --folder "firm, pooled by host (20 draws, margin 0.6)=$OUT/firm-pool" \
         --folder "firm, pooled, units holding $FIRM_BACKUP_MW MW against a shortfall=$OUT/firm-backup" \
         --methods "oracle,rule:price_following,$SHIPPED" --out "$OUT" ;;
-    firm-learned)  # the learned methods' seeds under per-EV firm FR (as the firm step)
-      for runs in $FIRM_RUNS; do
-        reports/learning/evaluate_runs.sh "$runs" "$OUT/firm-learned" "${FIRM[@]}" "${D[@]}"
-      done ;;
-    firm-admm)  # the other rule and the planners under per-EV firm FR (they plan R within the
-      # EVs' offers R̂)
-      ./scripts/evaluate --policy rule:uncoordinated,admm,admm-mpc --out "$OUT/firm-admm" "${FIRM[@]}" "${D[@]}" ;;
-    firm-compare)
-      evals=("$OUT/firm")
-      [ -f "$OUT/firm-admm/evaluation.csv" ] && evals+=("$OUT/firm-admm")
-      python -m tsodso_experiments.compare --learning "$OUT/firm-learned" \
-        --evaluations "${evals[@]}" --out "$OUT/firm-compare" ;;
+    firm-learned | firm-admm | firm-compare)  # every method under per-EV firm FR
+      reports/evaluation-declared/firm_steps.sh "$step" "$OUT" "$FIRM_RUNS" "${D[@]}" ;;
     *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare firm-pool firm-backup frequency firm-learned firm-admm firm-compare)" >&2
        exit 2 ;;
   esac

@@ -50,17 +50,8 @@ for step in "${steps[@]}"; do
     firm)
       ./scripts/evaluate --policy "oracle,rule:price_following,$PERFECT_TRAINED" \
         --out "$OUT/firm" "${FIRM[@]}" "${D[@]}" ;;
-    firm-learned)
-      for runs in $FIRM_RUNS; do
-        reports/learning/evaluate_runs.sh "$runs" "$OUT/firm-learned" "${FIRM[@]}" "${D[@]}"
-      done ;;
-    firm-admm)
-      ./scripts/evaluate --policy rule:uncoordinated,admm,admm-mpc --out "$OUT/firm-admm" "${FIRM[@]}" "${D[@]}" ;;
-    firm-compare)
-      evals=("$OUT/firm")
-      [ -f "$OUT/firm-admm/evaluation.csv" ] && evals+=("$OUT/firm-admm")
-      python -m tsodso_experiments.compare --learning "$OUT/firm-learned" \
-        --evaluations "${evals[@]}" --out "$OUT/firm-compare" ;;
+    firm-learned | firm-admm | firm-compare)  # every method under per-EV firm FR
+      reports/evaluation-declared/firm_steps.sh "$step" "$OUT" "$FIRM_RUNS" "${D[@]}" ;;
     admm-mpc)  # re-plans correct only for the feeder's scenarios here
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
     learned)
