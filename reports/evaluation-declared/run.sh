@@ -4,7 +4,7 @@
 # docs/forecast.md). Each evaluation goes on with the days it lacks (--resume).
 #   [PRESENCE=Q] reports/evaluation-declared/run.sh [STEP ...]   steps: reference admm firm admm-mpc compare
 #                                                   firm-pool firm-backup frequency firm-learned
-#                                                   firm-admm firm-compare (default: the first
+#                                                   firm-admm firm-admm-mpc firm-compare (default: the first
 #                                                   five, in order)
 # firm-learned evaluates the finished training runs of FIRM_RUNS (runs folders, their policies
 # not all kept in reports/) under per-EV firm FR; firm-compare writes firm-compare/table.md, every
@@ -83,9 +83,9 @@ for step in "${steps[@]}"; do
         --folder "firm, pooled by host (20 draws, margin 0.6)=$OUT/firm-pool" \
         --folder "firm, pooled, units holding $FIRM_BACKUP_MW MW against a shortfall=$OUT/firm-backup" \
         --methods "oracle,rule:price_following,$SHIPPED" --out "$OUT" ;;
-    firm-learned | firm-admm | firm-compare)  # every method under per-EV firm FR
+    firm-learned | firm-admm | firm-admm-mpc | firm-compare)  # every method under per-EV firm FR
       reports/evaluation-declared/firm_steps.sh "$step" "$OUT" "$FIRM_RUNS" "${D[@]}" ;;
-    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare firm-pool firm-backup frequency firm-learned firm-admm firm-compare)" >&2
+    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc compare firm-pool firm-backup frequency firm-learned firm-admm firm-admm-mpc firm-compare)" >&2
        exit 2 ;;
   esac
 done

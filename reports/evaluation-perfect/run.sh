@@ -5,7 +5,7 @@
 # re-evaluates one day of the reference step.
 #   reports/evaluation-perfect/run.sh [STEP ...]   steps: reference admm firm admm-mpc learned
 #                                                  compare frequency firm-learned firm-admm
-#                                                  firm-compare (default: reference, the
+#                                                  firm-admm-mpc firm-compare (default: reference, the
 #                                                  committed table)
 # reference: the oracle, the policy trained under perfect and the rules, into this folder (as
 # committed on 2026-12-18); admm, firm, admm-mpc: into admm/, firm/, admm-mpc/ (each resumable);
@@ -20,10 +20,11 @@
 # suffix of LEARNED_TO) beside compare/. EXTRA_LEARNED (space-separated folders of
 # <algo>-seed<k> evaluations) joins compare's table, e.g. LEARNED_TO=learned-presence
 # EXTRA_LEARNED=reports/evaluation-perfect/learned-ppo: PPO's rows beside LA-DPPO's and DPPO's.
-# firm-learned, firm-admm: the finished runs of FIRM_RUNS (runs folders; default the LA-DPPO,
-# DPPO and PPO runs trained under the default settings) and the planners under per-EV firm FR,
-# into firm-learned/ and firm-admm/; firm-compare: firm-compare/table.md, every method under
-# firm FR.
+# firm-learned, firm-admm, firm-admm-mpc: the finished runs of FIRM_RUNS (runs folders; default
+# the LA-DPPO, DPPO and PPO runs trained under the default settings), the uncoordinated rule
+# with admm, and admm-mpc under per-EV firm FR, into firm-learned/, firm-admm/, firm-admm-mpc/
+# (reports/evaluation-declared/firm_steps.sh); firm-compare: firm-compare/table.md, every
+# method under firm FR.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
@@ -50,7 +51,7 @@ for step in "${steps[@]}"; do
     firm)
       ./scripts/evaluate --policy "oracle,rule:price_following,$PERFECT_TRAINED" \
         --out "$OUT/firm" "${FIRM[@]}" "${D[@]}" ;;
-    firm-learned | firm-admm | firm-compare)  # every method under per-EV firm FR
+    firm-learned | firm-admm | firm-admm-mpc | firm-compare)  # every method under per-EV firm FR
       reports/evaluation-declared/firm_steps.sh "$step" "$OUT" "$FIRM_RUNS" "${D[@]}" ;;
     admm-mpc)  # re-plans correct only for the feeder's scenarios here
       ./scripts/evaluate --policy admm-mpc --out "$OUT/admm-mpc" "${D[@]}" ;;
@@ -78,7 +79,7 @@ for step in "${steps[@]}"; do
     frequency)  # priced and per-EV firm FR side by side (compare/frequency.md)
       python -m tsodso_experiments.frequency --folder "priced=$OUT" --folder "firm, per EV=$OUT/firm" \
         --methods "oracle,rule:price_following,$PERFECT_TRAINED" --out "$OUT/compare" ;;
-    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc learned compare frequency firm-learned firm-admm firm-compare)" >&2
+    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc learned compare frequency firm-learned firm-admm firm-admm-mpc firm-compare)" >&2
        exit 2 ;;
   esac
 done
