@@ -2,10 +2,9 @@
 # reports/evaluation-declared/: every method on the 31 December days under ev.forecast: declared
 # (the drivers' declarations plan the day ahead; the day deviates by the ACN-fitted errors,
 # docs/forecast.md). Each evaluation goes on with the days it lacks (--resume).
-#   [PRESENCE=Q] reports/evaluation-declared/run.sh [STEP ...]   steps: reference admm firm admm-mpc compare
-#                                                   firm-pool firm-backup frequency firm-learned
-#                                                   firm-admm firm-admm-mpc firm-compare (default: the first
-#                                                   five, in order)
+#   [PRESENCE=Q] reports/evaluation-declared/run.sh [STEP ...]
+#   steps: reference admm firm admm-mpc compare firm-pool firm-backup frequency firm-learned
+#   firm-admm firm-admm-mpc firm-compare (default: the first five, in order)
 # firm-learned evaluates the finished training runs of FIRM_RUNS (runs folders, their policies
 # not all kept in reports/) under per-EV firm FR; firm-compare writes firm-compare/table.md, every
 # method under firm FR as compare writes it for priced FR.

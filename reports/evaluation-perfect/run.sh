@@ -5,8 +5,8 @@
 # re-evaluates one day of the reference step.
 #   reports/evaluation-perfect/run.sh [STEP ...]   steps: reference admm firm admm-mpc learned
 #                                                  compare frequency firm-learned firm-admm
-#                                                  firm-admm-mpc firm-compare (default: reference, the
-#                                                  committed table)
+#                                                  firm-admm-mpc firm-compare (default:
+#                                                  reference, the committed table)
 # reference: the oracle, the policy trained under perfect and the rules, into this folder (as
 # committed on 2026-12-18); admm, firm, admm-mpc: into admm/, firm/, admm-mpc/ (each resumable);
 # learned: the declared-trained LA-DPPO and DPPO seeds of reports/learning-bound/ (its kept
