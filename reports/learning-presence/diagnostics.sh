@@ -11,18 +11,13 @@ ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
 RUNS=${1:-runs/learning-presence}
 OUT=reports/learning-presence/diagnostics
-compgen -G "$RUNS/*/train.json" > /dev/null || {
-  echo "diagnostics.sh: $RUNS holds no run folders (*/train.json): train them first (reports/learning/train_runs.sh 800 $RUNS reports/learning-presence)" >&2
-  exit 2
-}
 ./scripts/bootstrap >&2
 # shellcheck disable=SC1091
 source scripts/env.sh
-for tj in "$RUNS"/*/train.json; do
-  dir=$(dirname "$tj")
-  [ -f "$dir/policy.pt" ] || { echo "diagnostics.sh: $dir has not finished; skipped" >&2; continue; }
-  name=$(python3 -c "import json,sys; c=json.load(open(sys.argv[1]))['config']; print(f\"{c['algo']}-seed{c['seed']}\")" "$tj")
+finished=$(python -m tsodso_experiments.finished_runs "$RUNS")
+while IFS=$'\t' read -r name pt <&3; do
+  [ -n "$name" ] || continue
   [ -f "$OUT/$name/diagnostics.json" ] && { echo "kept: $OUT/$name"; continue; }
-  python -m tsodso_experiments.diagnostics --policy "$dir/policy.pt" --days december \
-    --day 2016-12-07 --out "$OUT/$name"
-done
+  python -m tsodso_experiments.diagnostics --policy "$pt" --days december --day 2016-12-07 \
+    --out "$OUT/$name"
+done 3<<< "$finished"
