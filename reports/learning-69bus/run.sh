@@ -46,12 +46,11 @@ for step in "${steps[@]}"; do
           ./scripts/train --scenario "$SCENARIO" --algo la-dppo --episodes "$ITER" --seed "$seed" \
             --days ${DAYS//,/ } --warm-only --out-dir "$RUNS" --no-progress
         fi
-        dir=$(grep -l "\"seed\": $seed," "$RUNS"/*/train.json | head -1 | xargs dirname)
-        cp "$dir/policy.pt" "$OUT/policies/la-dppo-seed$seed.pt"
       }
       export -f one
       export RUNS SCENARIO ITER DAYS OUT
-      printf '%s\n' 0 1 2 | xargs -P "$P" -L 1 bash -c 'one $0 > "$RUNS/log-seed$0.txt" 2>&1' ;;
+      printf '%s\n' 0 1 2 | xargs -P "$P" -L 1 bash -c 'one $0 > "$RUNS/log-seed$0.txt" 2>&1'
+      reports/learning/keep_policies.sh "$RUNS" "$OUT/policies" ;;
     november)  # where the seed is chosen: 30 November days at 700 EVs
       for seed in 0 1 2; do
         ./scripts/evaluate --scenario "$SCENARIO" --policy "$OUT/policies/la-dppo-seed$seed.pt" \

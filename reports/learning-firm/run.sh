@@ -25,11 +25,7 @@ for step in "${steps[@]}"; do
   case "$step" in
     train)
       ALGOS=la-dppo reports/learning/train_runs.sh "$ITER" "$RUNS" "$OUT" "$FIRM"
-      mkdir -p "$OUT/policies"
-      for seed in 0 1 2; do
-        dir=$(grep -l "\"seed\": $seed," "$RUNS"/*/train.json | head -1 | xargs dirname)
-        cp "$dir/policy.pt" "$OUT/policies/la-dppo-seed$seed.pt"
-      done ;;
+      reports/learning/keep_policies.sh "$RUNS" "$OUT/policies" ;;
     november)
       # shellcheck disable=SC1091
       source scripts/env.sh

@@ -18,11 +18,7 @@ OUT=reports/learning-obs
 for lay in "${layouts[@]}"; do
   ALGOS=la-dppo reports/learning/train_runs.sh "$ITER" "runs/learning-obs/$lay" "$OUT/$lay" \
     "ev.observation=$lay"
-  mkdir -p "$OUT/$lay/policies"
-  for seed in 0 1 2; do
-    dir=$(grep -l "\"seed\": $seed," "runs/learning-obs/$lay"/*/train.json | head -1 | xargs dirname)
-    cp "$dir/policy.pt" "$OUT/$lay/policies/la-dppo-seed$seed.pt"
-  done
+  reports/learning/keep_policies.sh "runs/learning-obs/$lay" "$OUT/$lay/policies"
 done
 # shellcheck disable=SC1091
 source scripts/env.sh
