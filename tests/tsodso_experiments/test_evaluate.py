@@ -204,6 +204,20 @@ def test_a_cut_off_evaluation_resumes_with_the_days_it_lacks(tmp_path: Path, pro
     assert summary["methods"]["rule:uncoordinated"]["days"] == 2
 
 
+def test_an_evaluation_cut_off_before_its_first_day_resumes(tmp_path: Path, provider) -> None:
+    """A run killed before its first day leaves empty CSVs (the header comes with the first
+    row); --resume starts it over instead of refusing the files as of another version."""
+    out = tmp_path / "eval"
+    out.mkdir()
+    (out / "evaluation.csv").write_text("")
+    (out / "frequency.csv").write_text("")
+    argv = ["--scenario", str(SCENARIO), *SET_ARGS, "--policy", "rule:uncoordinated"]
+    argv += ["--days", DAY, "--out", str(out), "--no-progress", "--resume"]
+    assert main(argv, provider=provider) == 0
+    with (out / "evaluation.csv").open() as fh:
+        assert [r["day"] for r in csv.DictReader(fh)] == [DAY]
+
+
 def test_december_is_all_31_test_days() -> None:
     days = parse_eval_days("december")
     assert len(days) == 31 and days[0].isoformat() == "2016-12-01"

@@ -578,9 +578,12 @@ def run(args: argparse.Namespace, provider: DayAheadProvider | None = None) -> d
 
 
 def _resume(out: Path) -> list[dict[str, Any]]:
-    """The rows an interrupted run wrote; frequency rows of days it did not finish are dropped."""
+    """The rows an interrupted run wrote; frequency rows of days it did not finish are dropped.
+
+    An empty ``evaluation.csv`` is a run cut off before its first day (the header is written
+    with the first row): nothing to keep."""
     path = out / "evaluation.csv"
-    if not path.exists():
+    if not path.exists() or path.stat().st_size == 0:
         return []
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
