@@ -4,8 +4,10 @@
 #   reports/learning/train_runs.sh [ITERATIONS] [RUNS_DIR] [REPORT_DIR] [KEY=VALUE ...]
 # KEY=VALUE are scenario overrides for every run (e.g. train.min_std=0.05). A run already
 # finished in RUNS_DIR is kept; one cut off is resumed from its checkpoint. ALGOS (environment,
-# default "la-dppo dppo ppo") trains only these algorithms; PARALLEL (default 2) is how many
-# runs (and warm-up jobs) share the machine at a time, e.g. 1 beside another long job.
+# default "la-dppo dppo ppo") trains only these algorithms, SEEDS (default "0 1 2") only these
+# seeds (e.g. SEEDS=0 to see every setting of a sweep once before its other seeds); PARALLEL
+# (default 2) is how many runs (and warm-up jobs) share the machine at a time, e.g. 1 beside
+# another long job.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 ITER=${1:-800}
@@ -18,7 +20,7 @@ cd "$ROOT"
 jobs=()
 # LA-DPPO's seeds first, then DPPO's, then PPO's: a session cut short still has the method's
 for algo in ${ALGOS:-la-dppo dppo ppo}; do
-  for seed in 0 1 2; do jobs+=("$algo $seed"); done
+  for seed in ${SEEDS:-0 1 2}; do jobs+=("$algo $seed"); done
 done
 one() {
   local algo=$1 seed=$2 dir
