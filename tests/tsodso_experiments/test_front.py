@@ -49,3 +49,25 @@ def test_front_means_seeds_and_finds_the_non_dominated_settings(tmp_path: Path) 
     assert (out / "front.png").stat().st_size > 5000
     assert front.main(["--points", str(tmp_path / "none"), "--out", str(out)]) == 2
     assert front.main([*argv, "--last", "0", "--out", str(out)]) == 2
+
+
+def test_the_paired_ratio_compares_each_seed_with_dppos_seed_of_the_same_days(
+    tmp_path: Path,
+) -> None:
+    """Seed 1's days pay twice seed 0's: each seed at 90 % of DPPO's is 0.9 paired, while the
+    ratio of the means mixes the seeds (and a seed DPPO lacks is left out of the pairing)."""
+    s, anchors = tmp_path / "S4", tmp_path / "anchors"
+    _run(s, "la-dppo-seed0", [10], [5], [90.0])
+    _run(s, "la-dppo-seed1", [10], [5], [180.0])
+    _run(s, "la-dppo-seed2", [10], [5], [1.0])  # no DPPO seed 2: not paired
+    _run(anchors, "dppo-seed0", [120], [0], [100.0])
+    _run(anchors, "dppo-seed1", [120], [0], [200.0])
+    out = tmp_path / "front"
+    assert front.main(["--points", str(s), "--anchors", str(anchors), "--out", str(out)]) == 0
+    by = {r["setting"]: r for r in json.loads((out / "front.json").read_text())["settings"]}
+    assert by["S4"]["reward_over_dppo_paired"] == pytest.approx(0.9)
+    assert by["S4"]["reward_over_dppo_paired_min"] == pytest.approx(0.9)
+    assert by["S4"]["reward_over_dppo"] == pytest.approx((271 / 3) / 150)
+    assert by["dppo"]["reward_over_dppo_paired"] == pytest.approx(1.0)
+    with (out / "front.csv").open(newline="") as fh:
+        assert float(next(csv.DictReader(fh))["reward_over_dppo_paired_max"]) == pytest.approx(0.9)

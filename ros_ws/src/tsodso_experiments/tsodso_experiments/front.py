@@ -10,6 +10,10 @@ iterations), the share of uploads the staleness clock forced (``forced``) and th
 Condition 1 selected (the rest), and the converged training reward, the mean of the last
 ``--last`` iterations' ``reward_total_gbp`` (training days only). Per setting: the seeds' mean
 and range, and both relative to the anchors' DPPO (uploads over DPPO's, reward over DPPO's).
+A run with seed k trains on the same sequence of days as DPPO's seed k, so the day-to-day spread
+of the reward, which is larger than most settings' effect, cancels in the paired ratio: per seed
+the setting's reward over DPPO's of that seed (``reward_over_dppo_paired``, mean and range over
+the seeds both have).
 
 Writes ``front.csv`` (one row per setting), ``front.json`` (with the per-seed values, the
 settings on the non-dominated front and the command) and ``front.png`` (reward against uploads,
@@ -83,6 +87,22 @@ def aggregate(name: str, seeds: dict[int, dict[str, float]]) -> dict[str, Any]:
         row[f"{k}_min"], row[f"{k}_max"] = float(vals.min()), float(vals.max())
     row["per_seed"] = {str(s): v for s, v in sorted(seeds.items())}
     return row
+
+
+def paired_ratio(row: dict[str, Any], anchor: dict[str, Any]) -> dict[str, float | None]:
+    """Per seed both have, the row's reward over the anchor's reward of that seed (same days):
+    the mean, min and max of those ratios (None where no seed is shared)."""
+    seeds = sorted(set(row["per_seed"]) & set(anchor["per_seed"]))
+    ratios = np.array(
+        [row["per_seed"][s]["reward_gbp"] / anchor["per_seed"][s]["reward_gbp"] for s in seeds]
+    )
+    if not len(ratios):
+        return {k: None for k in ("paired", "paired_min", "paired_max")}
+    return {
+        "paired": float(ratios.mean()),
+        "paired_min": float(ratios.min()),
+        "paired_max": float(ratios.max()),
+    }
 
 
 def non_dominated(rows: Sequence[dict[str, Any]]) -> list[str]:
@@ -173,6 +193,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if dppo is not None:
             r["uploads_over_dppo"] = r["uploads_per_iteration"] / dppo["uploads_per_iteration"]
             r["reward_over_dppo"] = r["reward_gbp"] / dppo["reward_gbp"]
+            for k, v in paired_ratio(r, dppo).items():
+                r[f"reward_over_dppo_{k}"] = v
     front = non_dominated(rows)
     args.out.mkdir(parents=True, exist_ok=True)
     flat = [{k: v for k, v in r.items() if k != "per_seed"} for r in rows]
