@@ -576,3 +576,47 @@ def test_pooled_firm_hosts_hold_what_the_environment_holds(
             assert r.sum() >= award - len(idx) * SLACK_KW - 1e-6 or award == 0
             res = core.last_result
             h.settle(res.p_lmp_gbp_per_kwh, res.q_lmp_gbp_per_kvarh)
+
+
+def test_a_firm_offer_is_solved_once_then_read_from_the_cache(
+    scenario: dict, provider: DayAheadProvider, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """tsodso_env.offer_cache: the reset stores the EVs' firm offer under a key of its inputs;
+    another environment on the same cache reads it back without solving (the LP is made to
+    fail here) and holds the same re-plan; a change of any input is another key."""
+    from ev_agents.dispatch import FleetDay
+    from tsodso_env import offer_cache
+
+    ev = {**scenario["ev"], "n_ev": N_EV, "fr_delivery": "firm", "forecast": "perfect"}
+    core = make_env({**scenario, "ev": ev}, provider).core
+    core.reset_arrays(day=DAYS[0])
+    first = provider.schedule(core.fleet.day_ahead(DAYS[0]), DAYS[0], N_TICKS)
+    fleet_day = FleetDay(
+        core.fleet.limits, core.fleet.day(DAYS[0]), declared=core.fleet.declared_day(DAYS[0])
+    )
+    draws = core.fleet.firm_offer_days(DAYS[0])
+    key = offer_cache.offer_key(fleet_day, first.fr_scheduled_kw, N_TICKS, draws, None)
+    stored = np.load(offer_cache.offer_file(provider.cache_dir, DAYS[0], key))
+    solved = fleet_day.firm_offer_kw(first.fr_scheduled_kw, N_TICKS, draws, None)
+    np.testing.assert_array_equal(stored, solved)
+    np.testing.assert_array_equal(core.firm_offer_kw, solved)
+
+    def no_solve(*_a, **_k):
+        raise AssertionError("the offer was solved again")
+
+    monkeypatch.setattr(FleetDay, "firm_offer_kw", no_solve)
+    again = make_env({**scenario, "ev": ev}, DayAheadProvider(cache_dir=provider.cache_dir)).core
+    again.reset_arrays(day=DAYS[0])
+    np.testing.assert_array_equal(again.firm_offer_kw, solved)
+    np.testing.assert_array_equal(again.schedule.fr_scheduled_kw, core.schedule.fr_scheduled_kw)
+    monkeypatch.undo()
+
+    other = {
+        offer_cache.offer_key(fleet_day, 0.5 * first.fr_scheduled_kw, N_TICKS, draws, None),
+        offer_cache.offer_key(fleet_day, first.fr_scheduled_kw, N_TICKS - 1, draws, None),
+        offer_cache.offer_key(fleet_day, first.fr_scheduled_kw, N_TICKS, [fleet_day.plan], None),
+        offer_cache.offer_key(fleet_day, first.fr_scheduled_kw, N_TICKS, draws, [np.arange(N_EV)]),
+    }
+    assert len(other) == 4 and key not in other
+    with pytest.raises(TypeError, match="cannot hash a dict"):
+        offer_cache.offer_key(fleet_day, first.fr_scheduled_kw, N_TICKS, [{"a": 1}], None)

@@ -79,6 +79,7 @@ from tso_node.schedules import DayAheadProvider, DayInfeasibleError, DaySchedule
 from tsodso_core.clock import TICK_H, TICKS_PER_DAY
 from tsodso_core.fleet import HOME, Fleet, FleetConfig, FleetConfigError, fleet_from_scenario
 from tsodso_core.scenario import firm_pool_margin, firm_pooled
+from tsodso_env import offer_cache
 
 Split = Literal["train", "test"]
 REWARD_PARTS = ("fr_revenue_gbp", "penalty_gbp", "p_cost_gbp", "q_revenue_gbp")
@@ -310,15 +311,21 @@ class VectorEnvCore:
         self, day: dt.date, schedule: DaySchedule, fleet_day: FleetDay | None = None
     ) -> np.ndarray:
         """Firm FR: what the EVs offer against the first round's R̃ (``FleetDay.firm_offer_kw``),
-        from the declarations' draws (``Fleet.firm_offer_days``), per EV or per host pool."""
+        from the declarations' draws (``Fleet.firm_offer_days``), per EV or per host pool;
+        solved once per input and read back from the provider's cache folder after
+        (``tsodso_env.offer_cache``)."""
         if fleet_day is None:
             fleet_day = FleetDay(
                 self.fleet.limits, self.fleet.day(day), declared=self.fleet.declared_day(day)
             )
         draws = self.fleet.firm_offer_days(day)
-        return fleet_day.firm_offer_kw(
-            schedule.fr_scheduled_kw, self.n_ticks, draws, self.firm_pools()
-        )
+        pools = self.firm_pools()
+        key = offer_cache.offer_key(fleet_day, schedule.fr_scheduled_kw, self.n_ticks, draws, pools)
+        offer = offer_cache.load_offer(self.provider.cache_dir, day, key)
+        if offer is None:
+            offer = fleet_day.firm_offer_kw(schedule.fr_scheduled_kw, self.n_ticks, draws, pools)
+            offer_cache.store_offer(self.provider.cache_dir, day, key, offer)
+        return offer
 
     def firm_pools(self) -> list[np.ndarray] | None:
         """The EVs each EV host answers for together under ``ev.firm_pool: host`` (the hosts

@@ -110,7 +110,9 @@ def warm(
         with multiprocessing.get_context("spawn").Pool(min(jobs, len(work))) as pool:
             pool.map(_warm_shard, work, chunksize=1)
     wall = time.perf_counter() - t0
-    after = {s: {d: day_state(envs[s], d) for d in days[s]} for s in splits}
+    # nothing solved, nothing changed: under firm FR a day's state costs its offer's draws
+    # (about 1.5 s a day, 8 minutes over the training days), so it is not asked twice
+    after = before if not cold else {s: {d: day_state(envs[s], d) for d in days[s]} for s in splits}
     states = [st for s in splits for st in after[s].values()]
     return {
         "split": split,
