@@ -154,7 +154,9 @@ def plot(rows: Sequence[dict[str, Any]], front: Sequence[str], path: Path) -> No
             label="non-dominated LA-DPPO settings",
         )
         ax.legend(fontsize=8)
-    ax.set_xlabel("uploads per iteration (mean over the run)")
+    # log: independent PPO's several exchanges count 16 × 120 a round, the laziest setting 5
+    ax.set_xscale("log")
+    ax.set_xlabel("uploads per iteration (mean over the run, log scale)")
     ax.set_ylabel("training reward, mean of the last iterations (GBP, all EVs)")
     ax.grid(alpha=0.3)
     fig.tight_layout()
