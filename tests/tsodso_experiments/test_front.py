@@ -71,3 +71,16 @@ def test_the_paired_ratio_compares_each_seed_with_dppos_seed_of_the_same_days(
     assert by["dppo"]["reward_over_dppo_paired"] == pytest.approx(1.0)
     with (out / "front.csv").open(newline="") as fh:
         assert float(next(csv.DictReader(fh))["reward_over_dppo_paired_max"]) == pytest.approx(0.9)
+
+
+def test_stability_finds_the_losing_blocks_after_the_start() -> None:
+    """Blocks of 20 from iteration 200: a run that loses money for 20 iterations at 300 has one
+    losing block, the worst mean is that block's; a loss in the first 200 does not count."""
+    import numpy as np
+
+    reward = np.full(400, 100.0)
+    reward[:50] = -500.0  # the start
+    reward[300:320] = -40.0
+    out = front.stability(reward)
+    assert out == {"worst_block_gbp": -40.0, "losing_blocks": 1.0}
+    assert front.stability(np.zeros(150))["losing_blocks"] == 0.0

@@ -8,8 +8,10 @@ Each ``--points`` folder is one setting (a ``tsodso_experiments.report`` output:
 runs as reference points. Per run: uploads and upload bytes per iteration (the mean over all
 iterations), the share of uploads the staleness clock forced (``forced``) and the share
 Condition 1 selected (the rest), and the converged training reward, the mean of the last
-``--last`` iterations' ``reward_total_gbp`` (training days only). Per setting: the seeds' mean
-and range, and both relative to the anchors' DPPO (uploads over DPPO's, reward over DPPO's).
+``--last`` iterations' ``reward_total_gbp`` (training days only), and how steady it is after
+iteration 200 (the lowest mean of 20 iterations, and how many such blocks lose money). Per
+setting: the seeds' mean and range, and both relative to the anchors' DPPO (uploads over
+DPPO's, reward over DPPO's).
 A run with seed k trains on the same sequence of days as DPPO's seed k, so the day-to-day spread
 of the reward, which is larger than most settings' effect, cancels in the paired ratio: per seed
 the setting's reward over DPPO's of that seed (``reward_over_dppo_paired``, mean and range over
@@ -38,6 +40,8 @@ from tsodso_core.runfolder import write_json
 
 RUN_DIR = re.compile(r"^(?P<algo>[a-z-]+)-seed(?P<seed>\d+)$")
 ANCHOR_ALGOS = ("dppo", "ppo")
+SETTLED = 200  # iterations after which a run counts as trained (stability figures)
+BLOCK = 20  # iterations a block of the stability figures
 
 
 def run_figures(metrics: Path, last: int) -> dict[str, float]:
@@ -58,7 +62,20 @@ def run_figures(metrics: Path, last: int) -> dict[str, float]:
         "forced_share": forced / uploads if uploads else 0.0,
         "selected_share": 1.0 - forced / uploads if uploads else 0.0,
         "reward_gbp": float(reward[-min(last, len(reward)) :].mean()),
+        **stability(reward),
     }
+
+
+def stability(reward: np.ndarray) -> dict[str, float]:
+    """How steady training is once past its start: the means of blocks of BLOCK iterations from
+    iteration SETTLED on, their lowest (``worst_block_gbp``) and how many are below 0 GBP a day
+    (``losing_blocks``: the fleet paying more than it earns, which no trained policy should)."""
+    tail = reward[SETTLED:]
+    n = len(tail) // BLOCK
+    if n == 0:
+        return {"worst_block_gbp": float("nan"), "losing_blocks": 0.0}
+    blocks = tail[: n * BLOCK].reshape(n, BLOCK).mean(axis=1)
+    return {"worst_block_gbp": float(blocks.min()), "losing_blocks": float((blocks < 0).sum())}
 
 
 def folder_runs(folder: Path, last: int, algos: Sequence[str] | None = None) -> dict[str, dict]:
