@@ -18,13 +18,14 @@ temporary name and renamed, so a reader never sees half a file.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as dt
 import functools
 import hashlib
 import importlib
 import importlib.metadata
-import os
+import io
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,7 @@ import numpy as np
 
 from ev_agents.dispatch import FleetDay
 from tsodso_core.fleet import DayPlan
+from tsodso_core.runfolder import atomic_write_bytes
 
 FORMAT = "firm-offer/1"
 CODE_MODULES = ("ev_agents.firm_reserve", "ev_agents.dispatch", "ev_agents.day_program")
@@ -117,14 +119,9 @@ def load_offer(cache_dir: Path, day: dt.date, key: str) -> np.ndarray | None:
 
 
 def store_offer(cache_dir: Path, day: dt.date, key: str, offer_kw: np.ndarray) -> None:
-    """Write the offer of ``key`` (to a temporary name, then renamed); an unwritable cache
+    """Write the offer of ``key`` (``runfolder.atomic_write_bytes``); an unwritable cache
     folder is left alone (the offer is then solved again next time)."""
-    path = offer_file(cache_dir, day, key)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tmp.open("wb") as fh:
-            np.save(fh, np.asarray(offer_kw, dtype=float), allow_pickle=False)
-        os.replace(tmp, path)
-    except OSError:
-        tmp.unlink(missing_ok=True)
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(offer_kw, dtype=float), allow_pickle=False)
+    with contextlib.suppress(OSError):
+        atomic_write_bytes(offer_file(cache_dir, day, key), buf.getvalue())
