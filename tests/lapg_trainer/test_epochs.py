@@ -4,6 +4,8 @@ exchange (the paper's one-step variants) leaves the ratio at 1 while the gradien
 
 from __future__ import annotations
 
+import datetime as dt
+
 import numpy as np
 import pytest
 import torch
@@ -12,6 +14,7 @@ from small_scenario import synthetic_episode
 from ev_agents.observation import OBS_LAYOUT
 from lapg_trainer.algos import IndependentLearner, SharedLearner, exchange_ticks
 from lapg_trainer.config import TrainConfig
+from lapg_trainer.coordinator import Coordinator
 
 pytestmark = pytest.mark.fast
 
@@ -49,3 +52,11 @@ def test_several_exchanges_move_the_ratio_so_the_clip_binds(algo: str) -> None:
     # a small step leaves every ratio within 1 ± ε; twelve on the same data do not
     assert one.clip_fraction == 0.0 and many.clip_fraction >= 0.1
     assert many.approx_kl > 10 * one.approx_kl > 0
+
+
+def test_the_kl_guard_is_refused_where_no_single_rate_or_kl_exists() -> None:
+    cfg = TrainConfig(algo="ppo", seed=0, target_kl=0.01)
+    with pytest.raises(ValueError, match=r"train\.target_kl=0 for ppo"):
+        IndependentLearner(OBS_LAYOUT, IDS, cfg)
+    with pytest.raises(ValueError, match="train offline"):
+        Coordinator(OBS_LAYOUT, IDS, cfg.replace(algo="la-dppo"), [dt.date(2016, 3, 2)])

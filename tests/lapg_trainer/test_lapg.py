@@ -166,3 +166,25 @@ def test_ppo_bounds_each_agents_step_on_its_own() -> None:
     got = params["actor_body.0.weight"]
     assert got[0].tolist() == pytest.approx([0.12, 0.16])
     assert got[1].tolist() == pytest.approx([0.06, 0.08])
+
+
+def test_set_actor_lr_scales_the_next_step_and_survives_a_checkpoint() -> None:
+    cfg = LapgConfig(xi=0.0, sigma2=0.0, always_upload=True)
+    grads = ([[1.0, -2.0]] * 3, [[0.5]] * 3)
+    agents, server = _pair(cfg)
+    _iterate(agents, server, *grads)  # first Adam step: ±α on every coordinate
+    first = server.params["actor_body.0.weight"].detach().clone()
+    server.set_actor_lr(0.01)
+    _iterate(agents, server, *grads)
+    second = server.params["actor_body.0.weight"].detach() - first
+    assert torch.allclose(second.abs(), torch.full((2,), 0.01), rtol=1e-4)
+    state = server.state_dict()
+    _, fresh = _pair(cfg)
+    fresh.load_state_dict(state)
+    assert fresh.actor_lr == 0.01 and fresh.actor_opt.param_groups[0]["lr"] == 0.01
+    del state["actor_lr"]  # a checkpoint written before the rate could change
+    _, old = _pair(cfg)
+    old.load_state_dict(state)
+    assert old.actor_lr == 0.01
+    with pytest.raises(ValueError, match="must be > 0"):
+        server.set_actor_lr(0.0)

@@ -87,3 +87,19 @@ def test_standardise_per_agent_keeps_the_sign_and_drops_the_scale() -> None:
         assert abs(z.mean()) < 1e-9 and abs(z.std() - 1.0) < 1e-6
     with pytest.raises(ValueError, match=r"\(n, T\)"):
         ppo.standardise_per_agent(adv, mask[:, :5])
+
+
+def test_kl_guarded_rate_slows_a_large_step_and_recovers_up_to_the_configured_rate() -> None:
+    lr, target = 1e-3, 0.01
+    slower = ppo.kl_guarded_rate(lr, 0.03, target, lr)  # KL > 2·target
+    assert slower == pytest.approx(lr / 1.5)
+    assert ppo.kl_guarded_rate(slower, 0.01, target, lr) == slower  # within the band: kept
+    assert ppo.kl_guarded_rate(slower, 0.001, target, lr) == pytest.approx(lr)  # back, capped
+    assert ppo.kl_guarded_rate(lr, 0.001, target, lr) == lr  # never above the configured rate
+    assert ppo.kl_guarded_rate(lr, float("nan"), target, lr) == pytest.approx(lr / 1.5)
+    rate = lr
+    for _ in range(50):
+        rate = ppo.kl_guarded_rate(rate, 10.0, target, lr)
+    assert rate == pytest.approx(ppo.KL_RATE_FLOOR_SHARE * lr)  # the floor
+    with pytest.raises(ValueError, match="target_kl > 0"):
+        ppo.kl_guarded_rate(lr, 0.1, 0.0, lr)

@@ -122,6 +122,28 @@ def test_resume_equals_uninterrupted(tmp_path: Path, provider: DayAheadProvider,
         assert torch.equal(a["server"]["aggregate_actor"], b["server"]["aggregate_actor"])
 
 
+def test_the_kl_guard_lowers_the_rate_logs_it_and_resumes_with_it(
+    tmp_path: Path, provider: DayAheadProvider
+) -> None:
+    # every step moves the policy by more than 2·1e-9 nats, so each one divides the rate by 1.5
+    common = ["--seed", "6", "--checkpoint-every", "2", "--set", "train.target_kl=1e-9"]
+    _, whole = _train(tmp_path / "whole", provider, *common, "--episodes", "4")
+    rates = [float(r["actor_lr"]) for r in _rows(whole)]
+    assert rates == pytest.approx([1e-3 / 1.5**k for k in range(4)])
+    _, part = _train(tmp_path / "part", provider, *common, "--episodes", "2")
+    with (part / "metrics.csv").open() as fh:  # as a run logged before the column existed
+        old = [{k: v for k, v in r.items() if k != "actor_lr"} for r in csv.DictReader(fh)]
+    with (part / "metrics.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, [c for c in METRICS if c != "actor_lr"], lineterminator="\n")
+        w.writeheader()
+        w.writerows(old)
+    assert main(["--resume", str(part), "--episodes", "4", "--no-progress"], provider) == 0
+    rows = _rows(part)
+    assert [r["actor_lr"] for r in rows[:2]] == ["", ""]
+    assert [float(r["actor_lr"]) for r in rows[2:]] == pytest.approx(rates[2:])
+    assert _equal(_final_state(part, "la-dppo"), _final_state(whole, "la-dppo"))
+
+
 @pytest.mark.full
 def test_resume_after_logging_past_the_checkpoint_shows_each_step_once(
     tmp_path: Path, provider: DayAheadProvider

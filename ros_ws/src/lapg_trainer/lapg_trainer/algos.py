@@ -77,6 +77,7 @@ class UpdateStats:
     actor_grad_norm_p50: float = 0.0  # median over agents of ||actor gradient||, before clip
     actor_grad_norm_max: float = 0.0
     clipped_share: float = 0.0  # share of agents whose actor gradient was clipped
+    actor_lr: float = 0.0  # the actor rate α of this iteration's step(s)
     exchanges: int = 0
 
     def as_row(self) -> dict[str, float | int]:
@@ -213,7 +214,7 @@ class SharedLearner:
     def update(self, episode: Episode) -> UpdateStats:
         """Gradients, selection, aggregation and Adam step(s); then the observation norm."""
         batch = make_batch(episode, self._normalised(episode.obs), self.cfg)
-        stats = UpdateStats()
+        stats = UpdateStats(actor_lr=self.server.actor_lr)
         for k, ticks in enumerate(exchange_ticks(episode.n_ticks, self.cfg, self.mb_rng)):
             self._exchange(
                 batch if ticks.numel() == episode.n_ticks else batch.select(ticks),
@@ -221,6 +222,12 @@ class SharedLearner:
                 first=k == 0,
             )
         stats.approx_kl, stats.clip_fraction = self._diagnostics(batch)
+        if self.cfg.target_kl > 0:  # the next iteration's rate (ppo.kl_guarded_rate)
+            self.server.set_actor_lr(
+                ppo.kl_guarded_rate(
+                    self.server.actor_lr, stats.approx_kl, self.cfg.target_kl, self.cfg.actor_lr
+                )
+            )
         self.policy.obs_norm.update(episode.obs.reshape(-1, episode.obs.shape[-1]))
         return stats
 
@@ -329,6 +336,11 @@ class IndependentLearner:
     ) -> None:
         if cfg.algo != "ppo":
             raise ValueError(f"IndependentLearner trains ppo, not {cfg.algo!r}")
+        if cfg.target_kl > 0:
+            raise ValueError(
+                "train.target_kl guards the shared policy's rate (la-dppo, dppo); independent "
+                "PPO has 120 rates. Set train.target_kl=0 for ppo"
+            )
         require_seed(cfg)
         self.cfg = cfg
         self.agent_ids = tuple(agent_ids)
@@ -389,7 +401,7 @@ class IndependentLearner:
     def update(self, episode: Episode) -> UpdateStats:
         """Every agent's PPO step on its own trajectory, all at once; then the norms."""
         batch = make_batch(episode, self._normalised(episode.obs), self.cfg)
-        stats = UpdateStats()
+        stats = UpdateStats(actor_lr=self.cfg.actor_lr)
         for k, ticks in enumerate(exchange_ticks(episode.n_ticks, self.cfg, self.mb_rng)):
             b = batch if ticks.numel() == episode.n_ticks else batch.select(ticks)
             g = per_agent_gradients(

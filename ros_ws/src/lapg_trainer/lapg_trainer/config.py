@@ -112,6 +112,16 @@ class TrainConfig:
         min=0.0,
         max=1e9,
     )
+    target_kl: float = setting(
+        0.0,
+        "KL-guarded actor rate (Heess et al. 2017's adaptive rate, rsl_rl's 'adaptive' "
+        "schedule): after an iteration whose approximate KL of θ^{k+1} against the rollout's "
+        "θ^k exceeds 2·target_kl the actor rate is divided by 1.5 (not below actor_lr/100); "
+        "below target_kl/2 it is multiplied by 1.5 (not above actor_lr). 0: a fixed rate. "
+        "la-dppo and dppo, offline trainer only",
+        min=0.0,
+        max=10.0,
+    )
     advantage_norm: str = setting(
         "agent",
         "agent: each agent standardises its own day's advantages (decision ticks); none: raw",

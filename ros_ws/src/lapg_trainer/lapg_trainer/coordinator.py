@@ -73,6 +73,12 @@ class Coordinator:
     ) -> None:
         if cfg.algo not in ("la-dppo", "dppo"):
             raise ValueError(f"the graph trainer runs la-dppo or dppo, not {cfg.algo!r}")
+        if cfg.target_kl > 0:
+            raise ValueError(
+                "train.target_kl needs each step's KL on the agents' own data, which the hosts "
+                "do not report to the graph trainer: set train.target_kl=0, or train offline "
+                "(scripts/train)"
+            )
         if not days:
             raise ValueError("the graph trainer needs at least one training day")
         require_seed(cfg)

@@ -306,6 +306,14 @@ class LapgServer:
         self.history: list[float] = []  # last D values of the threshold basis, newest last
         self.n_steps = 0
 
+    def set_actor_lr(self, lr: float) -> None:
+        """The actor's Adam rate α from the next step on (``train.target_kl``)."""
+        if not lr > 0:
+            raise ValueError(f"the actor rate must be > 0, got {lr}")
+        self.actor_lr = float(lr)
+        for group in self.actor_opt.param_groups:
+            group["lr"] = self.actor_lr
+
     def threshold(self) -> float:
         """ξ/(α²|I|²) Σ_{d=1}^{D} ||θ^{k+1−d} − θ^{k−d}||² (eq. condition, first term).
 
@@ -379,6 +387,7 @@ class LapgServer:
             "aggregate_critic": self.aggregate_critic.clone(),
             "history": list(self.history),
             "n_steps": self.n_steps,
+            "actor_lr": self.actor_lr,
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
@@ -388,6 +397,8 @@ class LapgServer:
         self.aggregate_critic = state["aggregate_critic"].clone()
         self.history = [float(h) for h in state["history"]]
         self.n_steps = int(state["n_steps"])
+        # a checkpoint from before train.target_kl has the rate only in Adam's param groups
+        self.set_actor_lr(float(state.get("actor_lr", self.actor_opt.param_groups[0]["lr"])))
 
 
 def actor_names(layout: FlatLayout) -> list[str]:

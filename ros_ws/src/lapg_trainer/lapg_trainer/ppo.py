@@ -6,6 +6,7 @@
 * :func:`actor_loss` — minus the clipped surrogate of eq. mappo clip policy (ratio of eq. mappo
   probability), minus the entropy bonus, per agent.
 * :func:`critic_loss` — the mean squared error of eq. critic train, per agent.
+* :func:`kl_guarded_rate` — the next actor rate from the last step's KL (``train.target_kl``).
 
 Each agent's loss is an average over the day's T ticks (the E_t of eqs. drl_obj and mappo clip
 policy; eq. actor train writes a sum over t, which is T times the same and only rescales the
@@ -138,3 +139,25 @@ def diagnostics(
     kl = ((ratio - 1.0) - logr).mean()
     frac = ((ratio - 1.0).abs() > clip_epsilon).double().mean()
     return float(kl), float(frac)
+
+
+KL_RATE_FACTOR = 1.5  # rsl_rl's and rl_games' factor of the adaptive schedule
+KL_RATE_FLOOR_SHARE = 0.01  # the rate never falls below this share of train.actor_lr
+
+
+def kl_guarded_rate(rate: float, kl: float, target_kl: float, max_rate: float) -> float:
+    """The actor rate for the next iteration after a step whose approximate KL was ``kl``.
+
+    Heess et al. (2017, arXiv:1707.02286, the DPPO of the paper's baseline) and rsl_rl's
+    ``schedule="adaptive"``: a step that moved the policy by more than 2·target_kl divides the
+    rate by 1.5, one below target_kl/2 multiplies it by 1.5. Here the rate never exceeds
+    ``max_rate`` (the configured ``actor_lr``: the guard only slows a step down) nor falls below
+    1 % of it. A non-finite KL counts as too large.
+    """
+    if target_kl <= 0 or max_rate <= 0:
+        raise ValueError("kl_guarded_rate needs target_kl > 0 and max_rate > 0")
+    if not np.isfinite(kl) or kl > 2.0 * target_kl:
+        rate = rate / KL_RATE_FACTOR
+    elif kl < 0.5 * target_kl:
+        rate = rate * KL_RATE_FACTOR
+    return float(min(max(rate, KL_RATE_FLOOR_SHARE * max_rate), max_rate))
