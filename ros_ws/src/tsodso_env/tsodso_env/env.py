@@ -308,18 +308,23 @@ class VectorEnvCore:
         return p.n_solves + p.n_replans - before
 
     def firm_offer(
-        self, day: dt.date, schedule: DaySchedule, fleet_day: FleetDay | None = None
+        self,
+        day: dt.date,
+        schedule: DaySchedule,
+        fleet_day: FleetDay | None = None,
+        pools: list[np.ndarray] | None = None,
     ) -> np.ndarray:
         """Firm FR: what the EVs offer against the first round's R̃ (``FleetDay.firm_offer_kw``),
-        from the declarations' draws (``Fleet.firm_offer_days``), per EV or per host pool;
-        solved once per input and read back from the provider's cache folder after
-        (``tsodso_env.offer_cache``)."""
+        from the declarations' draws (``Fleet.firm_offer_days``), per EV or per host pool
+        (``pools``: :meth:`firm_pools` when not given); solved once per input and read back
+        from the provider's cache folder after (``tsodso_env.offer_cache``)."""
         if fleet_day is None:
             fleet_day = FleetDay(
                 self.fleet.limits, self.fleet.day(day), declared=self.fleet.declared_day(day)
             )
         draws = self.fleet.firm_offer_days(day)
-        pools = self.firm_pools()
+        if pools is None:
+            pools = self.firm_pools()
         key = offer_cache.offer_key(fleet_day, schedule.fr_scheduled_kw, self.n_ticks, draws, pools)
         offer = offer_cache.load_offer(self.provider.cache_dir, day, key)
         if offer is None:
@@ -363,7 +368,7 @@ class VectorEnvCore:
         fleet_day = FleetDay(self.fleet.limits, plan, declared=self.fleet.declared_day(day))
         if self.fr_delivery == "firm":  # the EVs offer, the TSO re-plans, the EVs hold that
             pools = self.firm_pools()
-            offer = self.firm_offer(day, schedule, fleet_day)
+            offer = self.firm_offer(day, schedule, fleet_day, pools)
             forecast = self.fleet.day_ahead(day)
             schedule = self.provider.replanned_schedule(forecast, day, offer, self.n_ticks)
             home = self.fleet.station_type == HOME
