@@ -7,9 +7,9 @@
 # price-following rule and the oracle (reports/scale's feeder and cohort, ieee69_test_day.yaml).
 #   reports/learning-69bus/run.sh [ITERATIONS] [STEP ...]   (default 800; steps: warm train
 #                                                           november december; default all)
-# Resumable: the warm step solves only the days not cached, a finished run is kept, one cut off
-# resumes from its checkpoint, evaluations go on with the days they lack. PARALLEL (default 2)
-# is how many jobs share the machine. DAYS overrides the training days (comma-separated), RUNS
+# Resumable: the warm step solves only the days not cached (the training days, then November),
+# a finished run is kept, one cut off resumes from its checkpoint, evaluations go on with the
+# days they lack. PARALLEL (default 2) is how many jobs share the machine. DAYS overrides the training days (comma-separated), RUNS
 # and OUT the run and report folders (e.g. for a short check).
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -31,8 +31,11 @@ source scripts/env.sh
 mkdir -p "$RUNS" "$OUT/policies"
 for step in "${steps[@]}"; do
   case "$step" in
-    warm)
+    warm)  # the training days, then the 30 November days the seed is chosen on
       python -m tsodso_env.warm --scenario "$SCENARIO" --split train --days "$DAYS" --jobs "$P" \
+        --no-progress
+      NOV=$(python3 -c "import datetime as d; print(','.join(str(d.date(2016,11,k)) for k in range(1,31)))")
+      python -m tsodso_env.warm --scenario "$SCENARIO" --split train --days "$NOV" --jobs "$P" \
         --no-progress ;;
     train)
       one() {
