@@ -9,8 +9,9 @@
 #                                                           november december; default all)
 # Resumable: the warm step solves only the days not cached (the training days, then November),
 # a finished run is kept, one cut off resumes from its checkpoint, evaluations go on with the
-# days they lack. PARALLEL (default 2) is how many jobs share the machine. DAYS overrides the training days (comma-separated), RUNS
-# and OUT the run and report folders (e.g. for a short check).
+# days they lack. PARALLEL (default 2) is how many jobs share the machine. DAYS overrides the
+# training days (comma-separated), RUNS and OUT the run and report folders (e.g. for a short
+# check).
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
