@@ -122,6 +122,7 @@ def test_resume_equals_uninterrupted(tmp_path: Path, provider: DayAheadProvider,
         assert torch.equal(a["server"]["aggregate_actor"], b["server"]["aggregate_actor"])
 
 
+@pytest.mark.full
 def test_the_kl_guard_lowers_the_rate_logs_it_and_resumes_with_it(
     tmp_path: Path, provider: DayAheadProvider
 ) -> None:
