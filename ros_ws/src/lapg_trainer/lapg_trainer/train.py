@@ -398,25 +398,22 @@ def _read_metrics(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def _metrics_header(path: Path) -> list[str]:
-    if not path.is_file() or path.stat().st_size == 0:
-        return list(METRICS)
-    with path.open(newline="") as fh:
-        return next(csv.reader(fh), list(METRICS))
-
-
 def _truncate_metrics(path: Path, iteration: int) -> None:
     """Keep only rows up to ``iteration`` (those a checkpoint covers), atomically.
 
     A file written before a column was added to ``METRICS`` is rewritten with today's header
     (the new column empty in its old rows), so the rows appended on resume line up.
     """
-    rows = _read_metrics(path)
+    if not path.is_file() or path.stat().st_size == 0:
+        return
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        rows = list(reader)
     keep = [r for r in rows if int(r["iteration"]) <= iteration]
-    if len(keep) == len(rows) and _metrics_header(path) == list(METRICS):
+    if len(keep) == len(rows) and reader.fieldnames == list(METRICS):
         return
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(METRICS), lineterminator="\n", extrasaction="ignore")
+    w = csv.DictWriter(buf, fieldnames=list(METRICS), lineterminator="\n")
     w.writeheader()
     w.writerows(keep)
     atomic_write_bytes(path, buf.getvalue().encode())
