@@ -6,7 +6,8 @@ it latches a ``/tso/day_ahead`` for another day, which the DSO and the hosts mus
 discovering the DSO (its /ev/dispatch reader matched, its /clock and /dso/grid_state writers seen)
 it prints ``matched the DSO``, so a test can start the hosts only then: a lockstep day of a few
 ticks is over in well under a second once the hosts are in, sooner than static-peer discovery of a
-late participant (Fast DDS re-announces every few seconds). On
+late participant (Fast DDS re-announces every few seconds); the hosts, started later, need a paced
+day to be sure to see the stray's schedule. On
 SIGINT/SIGTERM it prints one JSON line with what it published and, per tick, what the DSO's
 ``/dso/grid_state`` said: the hosts it settled and its count of rejected dispatches.
 """

@@ -156,13 +156,18 @@ def test_hosts_in_namespaces_run_the_localhost_day_and_strays_are_rejected(
     stray_argv += ["--foreign-evs", ",".join(groups["ev_host_office"])]
     stray_argv += ["--foreign-bus", groups["bus_office"][0]]
     stray = Proc(topo.wrap(topo.host(2), stray_argv), stray_env, tmp_path / "stray.log")
-    args = ("--ticks", str(n_ticks), *SHORT_DAY, *WITH_TSO, *extra)
+    # Paced at 1 s a tick: a lockstep day is over some 0.2 s after the hosts are ready, which
+    # under load can be sooner than a host discovers the stray (its other day then never seen).
+    # Every host's dispatch arrives within the DSO's deadline, so the day is still the lockstep
+    # localhost day, bit for bit.
+    pacing = ("--pacing", "realtime", "--rtf", "900")
+    args = ("--ticks", str(n_ticks), *SHORT_DAY, *WITH_TSO, *pacing, *extra)
     run = EdgeRun(
         topo, args, tmp_path / discovery, env, core_args=("--verbose",), start_hosts=False
     )
     try:
-        # The hosts only once the stray and the DSO see each other: with the hosts in, the
-        # lockstep day is over in a few tens of ms, and would not wait for a late stray.
+        # The hosts only once the stray and the DSO see each other: the day would not wait for
+        # a late stray.
         deadline = time.monotonic() + 120
         while "matched the DSO" not in stray.output and time.monotonic() < deadline:
             assert run.core.proc.poll() is None and stray.proc.poll() is None, stray.output
