@@ -2,7 +2,8 @@
 
 ROS = offline: for a fixed seed, iterations through the graph take the same upload decisions
 and reach the same parameters (max abs difference ≤ 1e-6) as the offline trainer on the same
-days, with the day-ahead schedules the graph's TSO solved (one cache); also while a forger on
+days, with the day-ahead schedules the graph's TSO solved (one cache), under a KL-guarded rate
+(the hosts measure each step's KL, the trainer sets the next rate from it); also while a forger on
 the domain uploads poisoned innovations and reports in a host's name (run.security: signed
 rejects them all, counted by cause in train_summary.json). A host killed mid-run
 misses its reports: the trainer goes on at its deadline and counts that host's agents skipped.
@@ -73,7 +74,11 @@ def test_graph_training_equals_offline(
     argv = [sys.executable, "-u", str(FORGER), "--impersonate", "ev_host_home"]
     argv += ["--key", f"{tmp_path / 'forger_keys'},forger"]
     forger = Proc(argv, dict(os.environ), tmp_path / "forger.log")
-    run = launch(str(SCENARIO), "--mode", "train", "--iterations", str(n_iter), *SMALL, *DECLARED)
+    # a target KL so small that every step's KL exceeds twice it: the rate falls by 1.5 a step
+    guard = ("--set", "train.target_kl=1e-7")
+    run = launch(
+        str(SCENARIO), "--mode", "train", "--iterations", str(n_iter), *SMALL, *DECLARED, *guard
+    )
     try:
         assert run.wait(400) == 0, run.output
     finally:
@@ -114,10 +119,16 @@ def test_graph_training_equals_offline(
         return sel
 
     trainer.learner.agents.select = recording
-    offline_days = []
-    for _ in range(n_iter):
-        offline_days.append(trainer.step()["day"])
-    assert offline_days == [r["day"] for r in rows]
+    offline_rows = [trainer.step() for _ in range(n_iter)]
+    assert [r["day"] for r in offline_rows] == [r["day"] for r in rows]
+    # the same rate each step, falling; the KL each host measured of the step before adds up
+    # to the offline trainer's
+    rates = [float(r["actor_lr"]) for r in rows]
+    np.testing.assert_allclose(rates, [r["actor_lr"] for r in offline_rows], rtol=1e-12)
+    np.testing.assert_allclose(rates, [1e-3 / 1.5**k for k in range(n_iter)], rtol=1e-12)
+    assert rows[0]["last_step_kl"] == ""
+    kls = [float(r["last_step_kl"]) for r in rows[1:]]
+    np.testing.assert_allclose(kls, [r["approx_kl"] for r in offline_rows[:-1]], rtol=1e-4)
     assert decisions == [r["uploaded_agents"].split() for r in rows]
     offline = trainer.learner.policy.state_dict()
     worst = max(float((graph.state_dict()[k] - v).abs().max()) for k, v in offline.items())

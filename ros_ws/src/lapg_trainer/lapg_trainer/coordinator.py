@@ -6,6 +6,12 @@ report per host, then ∇^k = ∇^{k−1} + Σ innovations (``lapg.LapgServer``)
 the hosts' observation moments merged into the running normalisation. The innovations are
 summed in the fleet's agent order whatever order they arrived in, so the result equals the
 offline trainer's (``algos.SharedLearner``) up to float rounding of the merged moments.
+
+Under ``train.target_kl`` the rate of step k is set, before the step, from step k−1's KL: the
+hosts measure it when θ^k arrives, on their agents among the fleet's first ``DIAG_AGENTS`` (the
+offline trainer's), and report the sums with episode k (``ppo.StepMeasure``). The offline
+trainer sets the same rate right after step k−1. Where no report carries the measure (every
+measuring host late, or restarted since), the rate stays as it is.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from ev_agents.checkpoint import flatten_parameters, parameter_layout, state_dic
 from ev_agents.network import ActorCritic
 from tsodso_core.runfolder import atomic_write_bytes
 
+from . import ppo
 from .config import TrainConfig, require_seed
 from .grads import FlatLayout
 from .lapg import LapgServer
@@ -73,12 +80,6 @@ class Coordinator:
     ) -> None:
         if cfg.algo not in ("la-dppo", "dppo"):
             raise ValueError(f"the graph trainer runs la-dppo or dppo, not {cfg.algo!r}")
-        if cfg.target_kl > 0:
-            raise ValueError(
-                "train.target_kl needs each step's KL on the agents' own data, which the hosts "
-                "do not report to the graph trainer: set train.target_kl=0, or train offline "
-                "(scripts/train)"
-            )
         if not days:
             raise ValueError("the graph trainer needs at least one training day")
         require_seed(cfg)
@@ -132,6 +133,14 @@ class Coordinator:
 
     def apply(self, log: IterationLog) -> dict[str, float]:
         """Aggregate the uploads (in agent order), step, merge the observation moments."""
+        step = self._last_step(log)
+        if step is not None and self.cfg.target_kl > 0:  # ppo.kl_guarded_rate
+            kl = step.diagnostics()[0]
+            rate = ppo.kl_guarded_rate(
+                self.server.actor_lr, kl, self.cfg.target_kl, self.cfg.actor_lr
+            )
+            self.server.set_actor_lr(rate)
+        actor_lr = self.server.actor_lr
         n_a = self.layout.n_actor
         rows = sorted(log.uploads.items(), key=lambda kv: self.index[kv[0]])
         if rows:
@@ -161,7 +170,19 @@ class Coordinator:
             "threshold": threshold,
             "aggregate_sq_norm": info.aggregate_sq_norm,
             "episode_reward_gbp": log.reward_gbp,
+            "actor_lr": actor_lr,
+            "last_step_kl": "" if step is None else step.diagnostics()[0],
+            "last_step_clip_fraction": "" if step is None else step.diagnostics()[1],
         }
+
+    def _last_step(self, log: IterationLog) -> ppo.StepMeasure | None:
+        """Step k−1's measure: the sums of the reports that carry it, in host order."""
+        parts = [
+            ppo.StepMeasure(r["step_kl_sum"], r["step_n_clipped"], r["step_n_decisions"])
+            for _, r in sorted(log.reports.items())
+            if r.get("step_measured")
+        ]
+        return ppo.StepMeasure.total(parts) if parts and log.iteration > 0 else None
 
     # ---------------------------------------------------------------- checkpoints
     def save(self, path: Path) -> Path:

@@ -6,6 +6,11 @@ trajectory (``algos.episode_gradients``, the offline trainer's computation), and
 agents' LAPG memories (``lapg.LapgAgents``): the trainer never sees them. Actions use the
 fleet's noise of iteration k (``algos.episode_generator``), this host's rows only, so a host
 acts exactly as the offline trainer's agents do.
+
+When θ^{k+1} arrives, the host measures the step it took: the approximate KL and clip fraction
+of θ^{k+1} against θ^k on episode k of its agents among the fleet's first ``DIAG_AGENTS`` (the
+agents the offline trainer measures), as sums (``ppo.StepMeasure``) that the trainer adds up
+over the hosts' reports: the KL that guards the actor's rate (``train.target_kl``).
 """
 
 from __future__ import annotations
@@ -15,13 +20,21 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch.func import functional_call
 
 from ev_agents.checkpoint import load_flat_parameters, state_dict_sha256
 from ev_agents.network import ActorCritic, PolicyStep
 
-from .algos import episode_generator, episode_gradients, step_with_noise
+from . import ppo
+from .algos import (
+    DIAG_AGENTS,
+    episode_generator,
+    episode_gradients,
+    normalised_obs,
+    step_with_noise,
+)
 from .config import TrainConfig
-from .grads import FlatLayout
+from .grads import FlatLayout, identity_norm_buffers
 from .lapg import LapgAgents, Selection
 from .rollout import Episode
 
@@ -42,6 +55,18 @@ class EdgeResult:
     obs_mean: np.ndarray
     obs_var: np.ndarray
     reward_gbp: float
+
+
+@dataclass(frozen=True)
+class _StepData:
+    """What measuring iteration k's step needs of its episode: the measured agents' normalised
+    observations (θ^k's norm), actions, log π_θ^k and decision mask."""
+
+    iteration: int
+    obs: torch.Tensor
+    raw_actions: torch.Tensor
+    old_log_prob: torch.Tensor
+    mask: torch.Tensor
 
 
 class EdgeLearner:
@@ -67,8 +92,13 @@ class EdgeLearner:
         self.params = dict(self.policy.named_parameters())
         self.layout = FlatLayout.of(self.policy)
         self.agents = LapgAgents(len(self.index), self.layout, cfg.lapg(), groups)
+        self.measured_rows = torch.nonzero(self.index < DIAG_AGENTS).flatten()
         self.iteration = -1
         self.threshold = 0.0
+        self.step_data: _StepData | None = None
+        # the step θ^{k−1} → θ^k measured when θ^k arrived (None: no agents measured here, or
+        # no episode k−1 learned here)
+        self.last_step: ppo.StepMeasure | None = None
         self.day = ""
         self.sha = ""
         self._generator: torch.Generator | None = None
@@ -111,6 +141,7 @@ class EdgeLearner:
             load_flat_parameters(self.policy, parameters)
         except ValueError as exc:
             raise EdgeError(f"the trainer's θ^{iteration} does not fit this host: {exc}") from None
+        self.last_step = self._measure_step(int(iteration))
         mean, var, count = norm
         on = self.policy.obs_norm
         if len(mean) != on.mean.numel() or len(var) != on.var.numel():
@@ -123,6 +154,18 @@ class EdgeLearner:
         self.sha = state_dict_sha256(self.policy.state_dict())
         self._generator = episode_generator(int(seed), int(iteration))
         self._cols = {k: [] for k in ("o", "u", "lp", "v", "r", "c")}
+
+    @torch.no_grad()
+    def _measure_step(self, iteration: int) -> ppo.StepMeasure | None:
+        """θ^k (just loaded) against θ^{k−1} on episode k−1 of the measured agents, as the
+        offline trainer's ``SharedLearner._diagnostics``."""
+        d = self.step_data
+        if d is None or d.iteration != iteration - 1:
+            return None
+        buffers = identity_norm_buffers(self.policy)
+        mean, std, _ = functional_call(self.policy, (self.params, buffers), (d.obs,))
+        logp = torch.distributions.Normal(mean, std).log_prob(d.raw_actions).sum(-1)
+        return ppo.StepMeasure.of(logp, d.old_log_prob, d.mask, self.cfg.clip_epsilon)
 
     def act(self, obs: np.ndarray) -> PolicyStep:
         """This tick's stochastic actions: the fleet's noise draw, this host's rows."""
@@ -156,6 +199,7 @@ class EdgeLearner:
         ep = self.episode()
         ga, gc, _ = episode_gradients(self.policy, self.params, self.layout, ep, self.cfg)
         sel = self.agents.select(ga, gc, self.threshold)
+        self.step_data = self._step_data(ep)
         flat = ep.obs.reshape(-1, ep.obs.shape[-1]).astype(np.float64)
         return EdgeResult(
             sel,
@@ -166,6 +210,19 @@ class EdgeLearner:
             flat.mean(0),
             flat.var(0),
             float(ep.rewards_gbp.sum()),
+        )
+
+    def _step_data(self, ep: Episode) -> _StepData | None:
+        rows = self.measured_rows.numpy()
+        if rows.size == 0:
+            return None
+        f32 = torch.float32
+        return _StepData(
+            self.iteration,
+            normalised_obs(self.policy, ep.obs[rows]).to(f32),
+            torch.as_tensor(ep.raw_actions[rows], dtype=f32),
+            torch.as_tensor(ep.log_prob[rows], dtype=f32),
+            torch.as_tensor(ep.connected[rows], dtype=f32),
         )
 
     def commit(self, result: EdgeResult) -> None:

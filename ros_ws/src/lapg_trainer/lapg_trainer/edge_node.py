@@ -185,6 +185,10 @@ class EdgeHostNode(EvHostNode):
             skipped_agent_ids=skipped,
             upload_bytes=sent_bytes,
         )
+        step = self.learner.last_step if self.learner else None
+        if step is not None:
+            msg.step_measured, msg.step_kl_sum = True, step.kl_sum
+            msg.step_n_clipped, msg.step_n_decisions = step.n_clipped, step.n_decisions
         if res is not None:
             msg.obs_count = res.obs_count
             msg.obs_mean, msg.obs_var = res.obs_mean, res.obs_var

@@ -44,7 +44,7 @@ from tsodso_core.ros import (
     host_agents,
     spin_node,
 )
-from tsodso_core.runfolder import CsvAppender, atomic_write_bytes, write_json
+from tsodso_core.runfolder import CsvAppender, keep_csv_rows, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario
 from tsodso_core.signed import (
     LAPG_REPORT,
@@ -116,6 +116,9 @@ METRICS = (
     "threshold",
     "aggregate_sq_norm",
     "episode_reward_gbp",
+    "actor_lr",
+    "last_step_kl",
+    "last_step_clip_fraction",
     "wall_s",
     "uploaded_agents",
 )
@@ -128,12 +131,9 @@ def training_days(spec: str, cfg: TrainConfig) -> list[dt.date]:
 
 
 def _keep_rows_before(path: Path, iteration: int) -> None:
-    """Drop metrics rows of iterations the checkpoint does not cover (they are run again)."""
-    if not path.is_file():
-        return
-    lines = path.read_text().splitlines(keepends=True)
-    keep = lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) < iteration]
-    atomic_write_bytes(path, "".join(keep).encode())
+    """Drop metrics rows of iterations the checkpoint does not cover (they are run again), in
+    today's layout."""
+    keep_csv_rows(path, METRICS, lambda r: int(r["iteration"]) < iteration)
 
 
 class LapgTrainerNode(Node):
@@ -247,6 +247,10 @@ class LapgTrainerNode(Node):
             "obs_var": list(msg.obs_var),
             "skipped_agent_ids": list(msg.skipped_agent_ids),
             "uploaded_agent_ids": list(msg.uploaded_agent_ids),
+            "step_measured": bool(msg.step_measured),
+            "step_kl_sum": float(msg.step_kl_sum),
+            "step_n_clipped": int(msg.step_n_clipped),
+            "step_n_decisions": int(msg.step_n_decisions),
         }
         self.log.report_bytes += len(serialize_message(msg))
         self.log.reward_gbp += float(msg.episode_reward_gbp)

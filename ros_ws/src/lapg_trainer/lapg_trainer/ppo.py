@@ -6,6 +6,7 @@
 * :func:`actor_loss` — minus the clipped surrogate of eq. mappo clip policy (ratio of eq. mappo
   probability), minus the entropy bonus, per agent.
 * :func:`critic_loss` — the mean squared error of eq. critic train, per agent.
+* :func:`diagnostics`, :class:`StepMeasure` — a step's approximate KL and clip fraction.
 * :func:`kl_guarded_rate` — the next actor rate from the last step's KL (``train.target_kl``).
 
 Each agent's loss is an average over the day's T ticks (the E_t of eqs. drl_obj and mappo clip
@@ -131,14 +132,44 @@ def diagnostics(
     KL is the unbiased estimator E[(ζ − 1) − log ζ] (Schulman's "k3", as CleanRL logs it);
     the clip fraction is the share of decision ticks with |ζ − 1| > ε.
     """
-    m = mask.bool()
-    if not bool(m.any()):
-        return 0.0, 0.0
-    logr = (log_prob - old_log_prob)[m]
-    ratio = torch.exp(logr)
-    kl = ((ratio - 1.0) - logr).mean()
-    frac = ((ratio - 1.0).abs() > clip_epsilon).double().mean()
-    return float(kl), float(frac)
+    return StepMeasure.of(log_prob, old_log_prob, mask, clip_epsilon).diagnostics()
+
+
+@dataclass(frozen=True)
+class StepMeasure:
+    """Sums behind :func:`diagnostics` over some agents' decision ticks, so that parts measured
+    apart (the EV hosts of the graph, each on its own agents) add up to the whole's KL."""
+
+    kl_sum: float  # Σ (ζ − 1) − log ζ
+    n_clipped: int  # ticks with |ζ − 1| > ε
+    n_decisions: int  # decision ticks
+
+    @staticmethod
+    def of(
+        log_prob: torch.Tensor, old_log_prob: torch.Tensor, mask: torch.Tensor, clip_epsilon: float
+    ) -> StepMeasure:
+        m = mask.bool()
+        logr = (log_prob - old_log_prob)[m].double()
+        ratio = torch.exp(logr)
+        return StepMeasure(
+            float(((ratio - 1.0) - logr).sum()),
+            int(((ratio - 1.0).abs() > clip_epsilon).sum()),
+            int(m.sum()),
+        )
+
+    @staticmethod
+    def total(parts: list[StepMeasure]) -> StepMeasure:
+        return StepMeasure(
+            sum(p.kl_sum for p in parts),
+            sum(p.n_clipped for p in parts),
+            sum(p.n_decisions for p in parts),
+        )
+
+    def diagnostics(self) -> tuple[float, float]:
+        """(approximate KL, clip fraction), as :func:`diagnostics`; (0, 0) without decisions."""
+        if self.n_decisions == 0:
+            return 0.0, 0.0
+        return self.kl_sum / self.n_decisions, self.n_clipped / self.n_decisions
 
 
 KL_RATE_FACTOR = 1.5  # rsl_rl's and rl_games' factor of the adaptive schedule

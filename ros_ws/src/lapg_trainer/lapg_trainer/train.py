@@ -57,13 +57,19 @@ from tqdm import tqdm
 from dso_node.profiles import days_of_split
 from ev_agents.checkpoint import save_policy, save_policy_set
 from tso_node.schedules import DayAheadProvider, DayInfeasibleError
-from tsodso_core.runfolder import CsvAppender, atomic_write_bytes, new_run_dir, write_json
+from tsodso_core.runfolder import (
+    CsvAppender,
+    atomic_write_bytes,
+    keep_csv_rows,
+    new_run_dir,
+    write_json,
+)
 from tsodso_core.scenario import ScenarioError, dump_scenario, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv
 from tsodso_env.warm import day_state
 
 from .algos import ALGOS, IndependentLearner, SharedLearner, UpdateStats, make_learner
-from .config import TrainConfig
+from .config import TrainConfig, as_trained
 from .rollout import Episode, rollout
 
 CHECKPOINT_FORMAT = "lapg-trainer-checkpoint"
@@ -399,24 +405,8 @@ def _read_metrics(path: Path) -> list[dict[str, str]]:
 
 
 def _truncate_metrics(path: Path, iteration: int) -> None:
-    """Keep only rows up to ``iteration`` (those a checkpoint covers), atomically.
-
-    A file written before a column was added to ``METRICS`` is rewritten with today's header
-    (the new column empty in its old rows), so the rows appended on resume line up.
-    """
-    if not path.is_file() or path.stat().st_size == 0:
-        return
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        rows = list(reader)
-    keep = [r for r in rows if int(r["iteration"]) <= iteration]
-    if len(keep) == len(rows) and reader.fieldnames == list(METRICS):
-        return
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(METRICS), lineterminator="\n")
-    w.writeheader()
-    w.writerows(keep)
-    atomic_write_bytes(path, buf.getvalue().encode())
+    """Keep only rows up to ``iteration`` (those a checkpoint covers), in today's layout."""
+    keep_csv_rows(path, METRICS, lambda r: int(r["iteration"]) <= iteration)
 
 
 def _summary(metrics_path: Path, meta: dict[str, Any]) -> dict[str, Any]:
@@ -558,6 +548,7 @@ def resume_run(
     info = json.loads(info_path.read_text())
     scenario = load_scenario(run_dir / "config.yaml")
     cfg = TrainConfig.from_section(scenario["train"], int(scenario["seed"]))
+    cfg = as_trained(cfg, info.get("config", {}))
     until = args.episodes if args.episodes is not None else cfg.iterations
     days = [dt.date.fromisoformat(d) for d in info["days"]]
     env = make_env(scenario, days, provider)

@@ -14,7 +14,7 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -75,6 +75,28 @@ def write_json(path: str | Path, data: Mapping[str, Any], indent: int | None = 2
     """Write ``data`` as JSON atomically (numpy values and non-finite floats made plain)."""
     text = json.dumps(_plain(data), indent=indent) + "\n"
     return atomic_write_bytes(path, text.encode())
+
+
+def keep_csv_rows(
+    path: str | Path, columns: Sequence[str], keep: Callable[[dict[str, str]], bool]
+) -> None:
+    """Keep the rows of a CSV that ``keep`` accepts (a resumed run drops the rows its checkpoint
+    does not cover), atomically; a file written before ``columns`` gained a column is rewritten
+    with today's header (the new column empty in its old rows), so appended rows line up."""
+    target = Path(path)
+    if not target.is_file() or target.stat().st_size == 0:
+        return
+    with target.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        rows = list(reader)
+    kept = [r for r in rows if keep(r)]
+    if len(kept) == len(rows) and reader.fieldnames == list(columns):
+        return
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
+    w.writeheader()
+    w.writerows(kept)
+    atomic_write_bytes(target, buf.getvalue().encode())
 
 
 class CsvAppender:

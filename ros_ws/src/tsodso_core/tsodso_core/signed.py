@@ -146,7 +146,8 @@ def upload_digest(m: Any) -> str:
 
 
 def lapg_report_digest(m: Any) -> str:
-    """A LapgReport: who uploaded or skipped, and the observation moments."""
+    """A LapgReport: who uploaded or skipped, the observation moments and the step's KL sums
+    (they set the actor's rate under train.target_kl)."""
     return payload_digest(
         [
             ("s", m.host),
@@ -159,6 +160,10 @@ def lapg_report_digest(m: Any) -> str:
             ("f", m.obs_mean),
             ("f", m.obs_var),
             ("x", m.episode_reward_gbp),
+            ("n", int(m.step_measured)),
+            ("x", m.step_kl_sum),
+            ("n", m.step_n_clipped),
+            ("n", m.step_n_decisions),
         ]
     )
 
