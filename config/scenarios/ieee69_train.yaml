@@ -53,7 +53,8 @@ train:                     # lapg_trainer; every key and its range: lapg_trainer
   days: []                 # empty: every training day (January-November)
   hidden_sizes: [400, 300] # paper
   min_std: 0.05            # std floor: Softplus(.) + min_std (1e-3 let a seed collapse)
-  actor_lr: 0.001          # paper
+  actor_lr: 0.001          # paper (the largest: target_kl lowers it after too big a step)
+  target_kl: 0.01          # KL-guarded actor rate (reports/learning-front, "The rate question")
   critic_lr: 0.0001        # paper
   gamma: 0.99              # paper
   clip_epsilon: 0.2        # paper

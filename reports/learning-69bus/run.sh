@@ -47,8 +47,9 @@ for step in "${steps[@]}"; do
           ./scripts/train --resume "$dir" --no-progress
         else
           # shellcheck disable=SC2086
+          # at a fixed rate (train.target_kl=0), as seed 0 trained before the guard was default
           ./scripts/train --scenario "$SCENARIO" --algo la-dppo --episodes "$ITER" --seed "$seed" \
-            --days ${DAYS//,/ } --warm-only --out-dir "$RUNS" --no-progress
+            --days ${DAYS//,/ } --warm-only --out-dir "$RUNS" --no-progress --set train.target_kl=0
         fi
       }
       export -f one

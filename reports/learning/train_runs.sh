@@ -13,7 +13,10 @@ ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 ITER=${1:-800}
 RUNS=${2:-$ROOT/runs/learning-$ITER}
 REPORT=${3:-reports/learning}
-SETS=""
+# A fixed actor rate unless KEY=VALUE sets train.target_kl (the later --set wins): the reports
+# made with this script before the KL guard became the default (2026-12-24) trained so, and a
+# rerun reproduces them.
+SETS="--set train.target_kl=0"
 for kv in "${@:4}"; do SETS="$SETS --set $kv"; done
 mkdir -p "$RUNS"
 cd "$ROOT"

@@ -4,8 +4,6 @@ exchange (the paper's one-step variants) leaves the ratio at 1 while the gradien
 
 from __future__ import annotations
 
-import datetime as dt
-
 import numpy as np
 import pytest
 import torch
@@ -14,7 +12,6 @@ from small_scenario import synthetic_episode
 from ev_agents.observation import OBS_LAYOUT
 from lapg_trainer.algos import IndependentLearner, SharedLearner, exchange_ticks
 from lapg_trainer.config import TrainConfig
-from lapg_trainer.coordinator import Coordinator
 
 pytestmark = pytest.mark.fast
 
@@ -54,9 +51,21 @@ def test_several_exchanges_move_the_ratio_so_the_clip_binds(algo: str) -> None:
     assert many.approx_kl > 10 * one.approx_kl > 0
 
 
-def test_the_kl_guard_is_refused_where_no_single_rate_or_kl_exists() -> None:
-    cfg = TrainConfig(algo="ppo", seed=0, target_kl=0.01)
-    with pytest.raises(ValueError, match=r"train\.target_kl=0 for ppo"):
-        IndependentLearner(OBS_LAYOUT, IDS, cfg)
-    with pytest.raises(ValueError, match="train offline"):
-        Coordinator(OBS_LAYOUT, IDS, cfg.replace(algo="la-dppo"), [dt.date(2016, 3, 2)])
+def test_independent_ppo_guards_its_one_rate_and_keeps_it_in_its_state() -> None:
+    """All agents' networks step with one Adam rate: the guard moves it for all of them."""
+    cfg = TrainConfig(algo="ppo", seed=0, actor_lr=1e-3, target_kl=1e-7)  # every KL is larger
+    learner = IndependentLearner(OBS_LAYOUT, IDS, cfg)
+    rates = []
+    for k in range(3):
+        learner.begin_iteration(k)
+        stats = learner.update(synthetic_episode(learner.act, N, T, k))
+        rates.append(stats.actor_lr)
+        assert stats.approx_kl > 2 * cfg.target_kl
+    assert rates == pytest.approx([1e-3, 1e-3 / 1.5, 1e-3 / 1.5**2])
+    assert learner.actor_lr == pytest.approx(1e-3 / 1.5**3)
+    again = IndependentLearner(OBS_LAYOUT, IDS, cfg)
+    again.load_state_dict(learner.state_dict())
+    assert again.actor_lr == learner.actor_lr
+    fixed = IndependentLearner(OBS_LAYOUT, IDS, cfg.replace(target_kl=0.0))
+    fixed.update(synthetic_episode(fixed.act, N, T, 0))
+    assert fixed.actor_lr == 1e-3

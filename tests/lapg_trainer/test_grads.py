@@ -73,8 +73,9 @@ def test_batched_per_agent_gradients_equal_a_loop() -> None:
 
 
 def test_stacked_ppo_equals_separate_networks() -> None:
-    """Two PPO iterations: the stacked learner vs n ActorCritics each with its own two Adams."""
-    cfg = TrainConfig(algo="ppo", seed=5, entropy_coef=0.01)
+    """Two PPO iterations: the stacked learner vs n ActorCritics each with its own two Adams
+    (at a fixed rate: the KL guard's one rate for all agents is test_epochs.py's)."""
+    cfg = TrainConfig(algo="ppo", seed=5, entropy_coef=0.01, target_kl=0.0)
     ids = [f"ev{i:04d}" for i in range(N)]
     learner = IndependentLearner(OBS_LAYOUT, ids, cfg)
     refs = [learner.policy_of(i) for i in range(N)]

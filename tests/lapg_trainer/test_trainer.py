@@ -145,6 +145,17 @@ def test_the_kl_guard_lowers_the_rate_logs_it_and_resumes_with_it(
     assert _equal(_final_state(part, "la-dppo"), _final_state(whole, "la-dppo"))
 
 
+def test_a_run_from_before_a_setting_resumes_with_what_it_trained_with() -> None:
+    from lapg_trainer.config import BEFORE_DECLARED, TrainConfig, as_trained
+
+    cfg = TrainConfig(seed=0)  # today's defaults: the guard and the bound term on
+    assert cfg.target_kl == 0.01 and cfg.mean_bound_coef == 1.0
+    old = as_trained(cfg, {"actor_lr": 1e-3})  # a train.json config written before both
+    assert (old.target_kl, old.mean_bound_coef) == (0.0, 0.0) == tuple(BEFORE_DECLARED.values())
+    assert as_trained(cfg, cfg.to_dict()) == cfg  # one that names them keeps its values
+    assert as_trained(cfg.replace(target_kl=0.05), {"target_kl": 0.05}).target_kl == 0.05
+
+
 @pytest.mark.full
 def test_resume_after_logging_past_the_checkpoint_shows_each_step_once(
     tmp_path: Path, provider: DayAheadProvider

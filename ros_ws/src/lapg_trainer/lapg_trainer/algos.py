@@ -336,11 +336,6 @@ class IndependentLearner:
     ) -> None:
         if cfg.algo != "ppo":
             raise ValueError(f"IndependentLearner trains ppo, not {cfg.algo!r}")
-        if cfg.target_kl > 0:
-            raise ValueError(
-                "train.target_kl guards the shared policy's rate (la-dppo, dppo); independent "
-                "PPO has 120 rates. Set train.target_kl=0 for ppo"
-            )
         require_seed(cfg)
         self.cfg = cfg
         self.agent_ids = tuple(agent_ids)
@@ -401,7 +396,7 @@ class IndependentLearner:
     def update(self, episode: Episode) -> UpdateStats:
         """Every agent's PPO step on its own trajectory, all at once; then the norms."""
         batch = make_batch(episode, self._normalised(episode.obs), self.cfg)
-        stats = UpdateStats(actor_lr=self.cfg.actor_lr)
+        stats = UpdateStats(actor_lr=self.actor_lr)
         for k, ticks in enumerate(exchange_ticks(episode.n_ticks, self.cfg, self.mb_rng)):
             b = batch if ticks.numel() == episode.n_ticks else batch.select(ticks)
             g = per_agent_gradients(
@@ -427,7 +422,7 @@ class IndependentLearner:
             for p in self.params.values():
                 p.grad = None
             if bounded:
-                bound_agent_steps(self.params, before, self.cfg.actor_lr, self.cfg.max_step_norm)
+                bound_agent_steps(self.params, before, self.actor_lr, self.cfg.max_step_norm)
             if k == 0:
                 stats.actor_loss, stats.critic_loss, stats.entropy = _loss_means(g)
                 _norm_stats(stats, g, self.cfg.max_grad_norm)
@@ -435,8 +430,19 @@ class IndependentLearner:
             stats.upload_bytes += self.upload_bytes
             stats.exchanges += 1
         stats.approx_kl, stats.clip_fraction = self._diagnostics(batch)
+        if self.cfg.target_kl > 0:  # one Adam, one rate α for all the agents' networks
+            rate = ppo.kl_guarded_rate(
+                self.actor_lr, stats.approx_kl, self.cfg.target_kl, self.cfg.actor_lr
+            )
+            for group in self.actor_opt.param_groups:
+                group["lr"] = rate
         self._update_norms(episode.obs)
         return stats
+
+    @property
+    def actor_lr(self) -> float:
+        """The actors' Adam rate α (the same for every agent; ``train.target_kl`` moves it)."""
+        return float(self.actor_opt.param_groups[0]["lr"])
 
     @torch.no_grad()
     def _diagnostics(self, batch: Batch) -> tuple[float, float]:

@@ -113,12 +113,13 @@ class TrainConfig:
         max=1e9,
     )
     target_kl: float = setting(
-        0.0,
+        0.01,
         "KL-guarded actor rate (Heess et al. 2017's adaptive rate, rsl_rl's 'adaptive' "
         "schedule): after an iteration whose approximate KL of θ^{k+1} against the rollout's "
         "θ^k exceeds 2·target_kl the actor rate is divided by 1.5 (not below actor_lr/100); "
         "below target_kl/2 it is multiplied by 1.5 (not above actor_lr). 0: a fixed rate. "
-        "la-dppo and dppo, offline trainer only",
+        "The KL is measured on the first 16 agents (in the graph, by their hosts); independent "
+        "PPO's agents share the one rate",
         min=0.0,
         max=10.0,
     )
@@ -192,6 +193,17 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain values, as a resolved ``train`` section holds them (metadata, JSON, checkpoint)."""
         return to_section(self)
+
+
+# Settings whose default is not what runs did before the setting existed: a run folder written
+# before them (its train.json config lacks the key) resumes with the value it trained with.
+BEFORE_DECLARED = {"mean_bound_coef": 0.0, "target_kl": 0.0}
+
+
+def as_trained(cfg: TrainConfig, recorded: Mapping[str, Any]) -> TrainConfig:
+    """``cfg`` with the :data:`BEFORE_DECLARED` value of each setting ``recorded`` (a run's
+    config as written when it started) does not name."""
+    return cfg.replace(**{k: v for k, v in BEFORE_DECLARED.items() if k not in recorded})
 
 
 def require_seed(cfg: TrainConfig) -> int:

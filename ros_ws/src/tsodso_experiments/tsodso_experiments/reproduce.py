@@ -44,9 +44,10 @@ SCALE_SCENARIO = "config/scenarios/ieee69_test_day.yaml"
 ALGOS = ("la-dppo", "dppo", "ppo")
 STEPS = ("learning", "evaluation", "scale")
 # The settings the committed reports/learning, evaluation and scale were made under: the
-# defaults before issue 20 made the drivers' declarations and the actor's bound term the default.
-# Every command of the pipeline gets them, so that it regenerates those folders as they are.
-COMMITTED_SETTINGS = ("ev.forecast=perfect", "train.mean_bound_coef=0")
+# defaults before issue 20 made the drivers' declarations and the actor's bound term the default,
+# and before the KL-guarded rate (2026-12-24). Every command of the pipeline gets them, so that
+# it regenerates those folders as they are.
+COMMITTED_SETTINGS = ("ev.forecast=perfect", "train.mean_bound_coef=0", "train.target_kl=0")
 
 
 class ReproduceError(RuntimeError):
