@@ -42,7 +42,7 @@ ev:
     # FR at most, the order of the paper's 56 MW).
     cohort_size: 50
   hosts: per_station       # one EV host node per charging-station group
-  policy: la-dppo-ieee33-120ev-presence-seed1.pt  # LA-DPPO trained under the defaults (declared, presence filter; policies/README.md); rule:price_following, rule:uncoordinated for comparison
+  policy: la-dppo-ieee33-120ev-guarded-seed1.pt  # LA-DPPO trained under the defaults (declared, presence filter, KL-guarded rate; policies/README.md); rule:price_following, rule:uncoordinated for comparison
   kappa_gbp_per_kw_h: 0.05 # penalty per kW of scheduled FR not held, per hour (eq. reward dso)
 run:
   pacing: fast

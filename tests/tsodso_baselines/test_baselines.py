@@ -26,9 +26,10 @@ pytestmark = pytest.mark.fast
 DAY = dt.date(2016, 12, 3)
 DAY_2 = dt.date(2016, 12, 14)
 FULL = {**OVERRIDES, "n_ticks": 96}  # the oracle's value is a whole day's
-# the shipped policy (trained under the defaults), the one before the presence filter and the
-# one trained under perfect beside them
+# the shipped policy (trained under the defaults), the ones before the KL guard and before the
+# presence filter, and the one trained under perfect beside them
 POLICIES = (
+    "la-dppo-ieee33-120ev-guarded-seed1.pt",
     "la-dppo-ieee33-120ev-presence-seed1.pt",
     "la-dppo-ieee33-120ev-declared-seed0.pt",
     "la-dppo-ieee33-120ev-seed0.pt",
