@@ -12,6 +12,8 @@
 # days they lack. PARALLEL (default 2) is how many jobs share the machine. DAYS overrides the
 # training days (comma-separated), RUNS and OUT the run and report folders (e.g. for a short
 # check).
+# SEED=k makes the december step evaluate seed k without the November choice, into
+# december-seed<k>-<n>ev/ (a look at one seed, not a choice).
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
@@ -20,6 +22,7 @@ steps=("${@:2}")
 [ ${#steps[@]} -eq 0 ] && steps=(warm train november december)
 SCENARIO=config/scenarios/ieee69_train.yaml
 TEST=config/scenarios/ieee69_test_day.yaml
+SHIPPED=policies/la-dppo-ieee33-120ev-guarded-seed1.pt
 RUNS=${RUNS:-runs/learning-69bus}
 OUT=${OUT:-reports/learning-69bus}
 P=${PARALLEL:-2}
@@ -63,12 +66,21 @@ for step in "${steps[@]}"; do
           --no-progress
       done
       python -m tsodso_experiments.compare --learning "$OUT/november" --out "$OUT/november" ;;
-    december)  # the seed with the highest November total, at 500, 600 and 700 EVs
-      best=$(python3 -c "import json; d=json.load(open('$OUT/november/summary.json')); s=d['methods']['la-dppo']['cumulative_total_gbp_per_seed']; print(max(s, key=s.get))")
+    december)  # the seed with the highest November total (or SEED, named in the folder: a seed
+      # looked at before the others are trained, not chosen), at 500, 600 and 700 EVs, beside
+      # the shipped 120-EV policy, price-following and the oracle
+      if [ -n "${SEED:-}" ]; then
+        best=$SEED; tag=-seed$SEED
+      else
+        best=$(python3 -c "import json; d=json.load(open('$OUT/november/summary.json')); s=d['methods']['la-dppo']['cumulative_total_gbp_per_seed']; print(max(s, key=s.get))")
+        tag=
+      fi
       for n in 500 600 700; do
+        python -m tsodso_env.warm --scenario "$TEST" --set "ev.n_ev=$n" --split test \
+          --jobs "$P" --no-progress
         ./scripts/evaluate --scenario "$TEST" --set "ev.n_ev=$n" \
-          --policy "$OUT/policies/la-dppo-seed$best.pt,rule:price_following,oracle" \
-          --days december --out "$OUT/december-${n}ev" --resume --no-progress
+          --policy "$OUT/policies/la-dppo-seed$best.pt,$SHIPPED,rule:price_following,oracle" \
+          --days december --out "$OUT/december$tag-${n}ev" --resume --no-progress
       done ;;
     *) echo "run.sh: unknown step '$step' (warm train november december)" >&2; exit 2 ;;
   esac

@@ -8,22 +8,29 @@
 #   reports/learning-obs/run.sh [ITERATIONS] [LAYOUT ...]
 #   (default 800 iterations; layouts paper base time price window)
 # Resumable: finished runs and evaluated days are kept, a run cut off resumes from its checkpoint.
+# These runs train at the fixed actor rate (train_runs.sh's pin). KL=0.01 trains with the
+# KL-guarded rate of today's defaults instead (train.target_kl=0.01), into
+# runs/learning-obs-kl0.01/ and reports/learning-obs/kl0.01/; SEEDS (default "0 1 2") trains and
+# evaluates only these seeds.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
 ITER=${1:-800}
 layouts=("${@:2}")
 [ ${#layouts[@]} -eq 0 ] && layouts=(paper base time price window)
-OUT=reports/learning-obs
+OUT=reports/learning-obs${KL:+/kl$KL}
+RUNS=runs/learning-obs${KL:+-kl$KL}
+SETS=("ev.observation=LAYOUT")
+[ -n "${KL:-}" ] && SETS+=("train.target_kl=$KL")
 for lay in "${layouts[@]}"; do
-  ALGOS=la-dppo reports/learning/train_runs.sh "$ITER" "runs/learning-obs/$lay" "$OUT/$lay" \
-    "ev.observation=$lay"
-  reports/learning/keep_policies.sh "runs/learning-obs/$lay" "$OUT/$lay/policies"
+  ALGOS=la-dppo reports/learning/train_runs.sh "$ITER" "$RUNS/$lay" "$OUT/$lay" \
+    "${SETS[@]/LAYOUT/$lay}"
+  reports/learning/keep_policies.sh "$RUNS/$lay" "$OUT/$lay/policies"
 done
 # shellcheck disable=SC1091
 source scripts/env.sh
 for lay in "${layouts[@]}"; do
-  for seed in 0 1 2; do
+  for seed in ${SEEDS:-0 1 2}; do
     ./scripts/evaluate --policy "$OUT/$lay/policies/la-dppo-seed$seed.pt" --split train \
       --days november --out "$OUT/november/$lay-seed$seed" --resume --no-progress
   done
