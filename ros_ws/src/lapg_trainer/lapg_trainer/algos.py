@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from torch.func import functional_call, stack_module_state
 
+from ev_agents.checkpoint import PolicyFileError, load_policy
 from ev_agents.network import ActorCritic, PolicyStep, raw_to_env_actions
 from ev_agents.observation import check_obs
 
@@ -165,6 +166,38 @@ def _norm_stats(stats: UpdateStats, g: AgentGradients, max_norm: float) -> None:
     stats.clipped_share = float((g.actor_norm > max_norm).double().mean()) if max_norm > 0 else 0.0
 
 
+def load_init_policy(cfg: TrainConfig, obs_layout: Sequence[str]) -> ActorCritic | None:
+    """The policy of ``cfg.init_policy`` (None where it is empty), checked against the run's
+    network: ValueError naming the mismatch and the fix otherwise."""
+    if not cfg.init_policy:
+        return None
+    try:
+        start = load_policy(cfg.init_policy, expected_obs_layout=obs_layout)
+    except PolicyFileError as exc:
+        raise ValueError(
+            f"train.init_policy: {exc}; pass a policy of this run's ev.observation or set "
+            "train.init_policy to '' for the seeded init"
+        ) from exc
+    theirs = (start.hidden_sizes, start.min_std)
+    ours = (tuple(cfg.hidden_sizes), float(cfg.min_std))
+    if theirs != ours:
+        raise ValueError(
+            f"train.init_policy: {cfg.init_policy} has hidden_sizes {list(theirs[0])} and "
+            f"min_std {theirs[1]}, the run {list(ours[0])} and {ours[1]}; set train.hidden_sizes "
+            "and train.min_std to the file's"
+        )
+    return start
+
+
+def initial_policy(obs_layout: Sequence[str], cfg: TrainConfig, seed: int) -> ActorCritic:
+    """θ⁰, φ⁰ and the observation norm: the seeded init, or ``cfg.init_policy``'s (fine-tuning)."""
+    policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=seed, min_std=cfg.min_std)
+    start = load_init_policy(cfg, obs_layout)
+    if start is not None:
+        policy.load_state_dict(start.state_dict(), strict=True)
+    return policy
+
+
 class SharedLearner:
     """DPPO and LA-DPPO: one actor-critic θ, φ shared by all agents (parameter sharing)."""
 
@@ -181,7 +214,7 @@ class SharedLearner:
         self.cfg = cfg
         self.agent_ids = tuple(agent_ids)
         self.n = len(self.agent_ids)
-        self.policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=cfg.seed, min_std=cfg.min_std)
+        self.policy = initial_policy(obs_layout, cfg, cfg.seed)
         self.layout = FlatLayout.of(self.policy)
         self.params = dict(self.policy.named_parameters())
         lapg_cfg = cfg.lapg()
@@ -340,20 +373,16 @@ class IndependentLearner:
         self.cfg = cfg
         self.agent_ids = tuple(agent_ids)
         self.n = len(self.agent_ids)
-        models = [
-            ActorCritic(
-                obs_layout, cfg.hidden_sizes, seed=agent_seed(cfg.seed, i), min_std=cfg.min_std
-            )
-            for i in range(self.n)
-        ]
+        models = [initial_policy(obs_layout, cfg, agent_seed(cfg.seed, i)) for i in range(self.n)]
         self.model = models[0]  # the architecture for functional calls (weights unused)
         self.clip, self.eps = self.model.obs_norm.clip, self.model.obs_norm.eps
         params, _ = stack_module_state(models)
         self.params: dict[str, torch.Tensor] = params
         d = len(self.model.obs_layout)
-        self.norm_mean = torch.zeros(self.n, d, dtype=torch.float64)
-        self.norm_var = torch.ones(self.n, d, dtype=torch.float64)
-        self.norm_count = torch.zeros(self.n, dtype=torch.float64)
+        on = self.model.obs_norm  # zero moments, or init_policy's (every model holds the same)
+        self.norm_mean = on.mean.to(torch.float64).expand(self.n, d).clone()
+        self.norm_var = on.var.to(torch.float64).expand(self.n, d).clone()
+        self.norm_count = torch.full((self.n,), float(on.count), dtype=torch.float64)
         names = list(params)
         self.actor_opt = adam([params[k] for k in names if is_actor(k)], cfg.actor_lr, cfg.adam_eps)
         self.critic_opt = adam(

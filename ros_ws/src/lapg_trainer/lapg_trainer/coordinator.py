@@ -27,10 +27,10 @@ import numpy as np
 import torch
 
 from ev_agents.checkpoint import flatten_parameters, parameter_layout, state_dict_sha256
-from ev_agents.network import ActorCritic
 from tsodso_core.runfolder import atomic_write_bytes
 
 from . import ppo
+from .algos import initial_policy
 from .config import TrainConfig, require_seed
 from .grads import FlatLayout
 from .lapg import LapgServer
@@ -87,7 +87,7 @@ class Coordinator:
         self.agent_ids = tuple(agent_ids)
         self.index = {a: i for i, a in enumerate(self.agent_ids)}
         self.days = list(days)
-        self.policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=cfg.seed, min_std=cfg.min_std)
+        self.policy = initial_policy(obs_layout, cfg, cfg.seed)  # as SharedLearner's
         self.params = dict(self.policy.named_parameters())
         self.layout = FlatLayout.of(self.policy)
         self.server = LapgServer(

@@ -44,7 +44,7 @@ import shlex
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -55,7 +55,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from dso_node.profiles import days_of_split
-from ev_agents.checkpoint import save_policy, save_policy_set
+from ev_agents.checkpoint import policy_sha256, save_policy, save_policy_set
 from tso_node.schedules import DayAheadProvider, DayInfeasibleError
 from tsodso_core.runfolder import (
     CsvAppender,
@@ -65,10 +65,17 @@ from tsodso_core.runfolder import (
     write_json,
 )
 from tsodso_core.scenario import ScenarioError, dump_scenario, load_scenario, parse_override
-from tsodso_env.env import TsoDsoEvEnv
+from tsodso_env.env import TsoDsoEvEnv, scenario_obs_layout
 from tsodso_env.warm import day_state
 
-from .algos import ALGOS, IndependentLearner, SharedLearner, UpdateStats, make_learner
+from .algos import (
+    ALGOS,
+    IndependentLearner,
+    SharedLearner,
+    UpdateStats,
+    load_init_policy,
+    make_learner,
+)
 from .config import TrainConfig, as_trained
 from .rollout import Episode, rollout
 
@@ -498,6 +505,16 @@ def make_env(
     return TsoDsoEvEnv(scenario, provider=provider, split="train", days=days)
 
 
+def _init_policy_record(cfg: TrainConfig, scenario: Mapping[str, Any]) -> dict[str, str]:
+    """train.json's record of the file θ⁰ comes from (none: the seeded init), checked first."""
+    try:
+        if load_init_policy(cfg, scenario_obs_layout(scenario)) is None:
+            return {}
+    except ValueError as exc:
+        raise TrainError(str(exc)) from exc
+    return {"init_policy_sha256": policy_sha256(cfg.init_policy)}
+
+
 def start_run(
     args: argparse.Namespace,
     command: str,
@@ -512,6 +529,7 @@ def start_run(
     if "train" not in scenario:
         raise TrainError("the scenario has no train section: is lapg_trainer built?")
     cfg = _config_from_args(scenario, args)
+    start = _init_policy_record(cfg, scenario)  # before any day is solved
     wanted = parse_days(cfg.days) if cfg.days else days_of_split("train")
     env = make_env(scenario, wanted, provider)
     days = resolve_days(env, wanted, args.warm_only, not args.no_progress, stop)
@@ -528,6 +546,7 @@ def start_run(
             "days": [d.isoformat() for d in days],
             "warm_only": bool(args.warm_only),
             "config": cfg.to_dict(),
+            **start,
         },
     )
     print(f"run folder {run_dir} ({len(days)} training days)", file=sys.stderr)
@@ -549,6 +568,7 @@ def resume_run(
     scenario = load_scenario(run_dir / "config.yaml")
     cfg = TrainConfig.from_section(scenario["train"], int(scenario["seed"]))
     cfg = as_trained(cfg, info.get("config", {}))
+    _init_policy_record(cfg, scenario)  # the learner is built from it before the checkpoint
     until = args.episodes if args.episodes is not None else cfg.iterations
     days = [dt.date.fromisoformat(d) for d in info["days"]]
     env = make_env(scenario, days, provider)
