@@ -68,19 +68,32 @@ for step in "${steps[@]}"; do
       python -m tsodso_experiments.compare --learning "$OUT/november" --out "$OUT/november" ;;
     december)  # the seed with the highest November total (or SEED, named in the folder: a seed
       # looked at before the others are trained, not chosen), at 500, 600 and 700 EVs, beside
-      # the shipped 120-EV policy, price-following and the oracle
+      # the shipped 120-EV policy, price-following and the oracle. The policies at every size
+      # first (a few minutes a size once its days are warm), then the oracle day by day at each
+      # size in turn (about 4 minutes a day at 500 EVs here), so a session cut short leaves the
+      # same days at every size; compare/ then compares each size on the days all methods have.
       if [ -n "${SEED:-}" ]; then
         best=$SEED; tag=-seed$SEED
       else
         best=$(python3 -c "import json; d=json.load(open('$OUT/november/summary.json')); s=d['methods']['la-dppo']['cumulative_total_gbp_per_seed']; print(max(s, key=s.get))")
         tag=
       fi
+      policies="$OUT/policies/la-dppo-seed$best.pt,$SHIPPED,rule:price_following"
       for n in 500 600 700; do
         python -m tsodso_env.warm --scenario "$TEST" --set "ev.n_ev=$n" --split test \
           --jobs "$P" --no-progress
-        ./scripts/evaluate --scenario "$TEST" --set "ev.n_ev=$n" \
-          --policy "$OUT/policies/la-dppo-seed$best.pt,$SHIPPED,rule:price_following,oracle" \
+        ./scripts/evaluate --scenario "$TEST" --set "ev.n_ev=$n" --policy "$policies" \
           --days december --out "$OUT/december$tag-${n}ev" --resume --no-progress
+      done
+      upto=
+      for k in $(seq 1 31); do
+        upto=$upto${upto:+,}2016-12-$(printf %02d "$k")  # summary.json: every method, days 1..k
+        for n in 500 600 700; do
+          ./scripts/evaluate --scenario "$TEST" --set "ev.n_ev=$n" --policy "$policies,oracle" \
+            --days "$upto" --out "$OUT/december$tag-${n}ev" --resume --no-progress
+          python -m tsodso_experiments.compare --evaluations "$OUT/december$tag-${n}ev" \
+            --out "$OUT/december$tag-${n}ev/compare" > /dev/null
+        done
       done ;;
     *) echo "run.sh: unknown step '$step' (warm train november december)" >&2; exit 2 ;;
   esac
