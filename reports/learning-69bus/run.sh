@@ -70,8 +70,9 @@ for step in "${steps[@]}"; do
       # looked at before the others are trained, not chosen), at 500, 600 and 700 EVs, beside
       # the shipped 120-EV policy, price-following and the oracle. The policies at every size
       # first (a few minutes a size once its days are warm), then the oracle day by day at each
-      # size in turn (about 4 minutes a day at 500 EVs here), so a session cut short leaves the
-      # same days at every size; compare/ then compares each size on the days all methods have.
+      # size in turn (about 5 minutes a day at 500 EVs here, into oracle/), so a session cut short
+      # leaves the same days at every size; compare/ then compares each size on the days all
+      # methods have (summary.json stays the policies' month).
       if [ -n "${SEED:-}" ]; then
         best=$SEED; tag=-seed$SEED
       else
@@ -87,12 +88,12 @@ for step in "${steps[@]}"; do
       done
       upto=
       for k in $(seq 1 31); do
-        upto=$upto${upto:+,}2016-12-$(printf %02d "$k")  # summary.json: every method, days 1..k
+        upto=$upto${upto:+,}2016-12-$(printf %02d "$k")  # oracle/summary.json: days 1..k
         for n in 500 600 700; do
-          ./scripts/evaluate --scenario "$TEST" --set "ev.n_ev=$n" --policy "$policies,oracle" \
-            --days "$upto" --out "$OUT/december$tag-${n}ev" --resume --no-progress
+          ./scripts/evaluate --scenario "$TEST" --set "ev.n_ev=$n" --policy oracle \
+            --days "$upto" --out "$OUT/december$tag-${n}ev/oracle" --resume --no-progress
           python -m tsodso_experiments.compare --evaluations "$OUT/december$tag-${n}ev" \
-            --out "$OUT/december$tag-${n}ev/compare" > /dev/null
+            "$OUT/december$tag-${n}ev/oracle" --out "$OUT/december$tag-${n}ev/compare" > /dev/null
         done
       done ;;
     *) echo "run.sh: unknown step '$step' (warm train november december)" >&2; exit 2 ;;
