@@ -5,7 +5,7 @@
 # at actor rate LR (default 1e-4) guarded by the step's KL (train.target_kl 0.01), the defaults
 # otherwise, on every training day.
 #   reports/learning-firm/finetune.sh [ITERATIONS] [STEP ...]
-#   (default 400 iterations; steps: train november compare; default all)
+#   (default 300 iterations; steps: train november compare; default all)
 # train: the runs (SEEDS, default "0"; train_runs.sh: every training day's firm re-plan cached
 #   first, then December evaluated per run into finetune-lr$LR/december/, reported only);
 # november: each fine-tuned policy and the shipped one on the 30 November training days under
@@ -17,7 +17,7 @@
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
-ITER=${1:-400}
+ITER=${1:-300}
 steps=("${@:2}")
 [ ${#steps[@]} -eq 0 ] && steps=(train november compare)
 LR=${LR:-1e-4}
