@@ -65,10 +65,11 @@ class TrainConfig:
     )
     init_policy: str = setting(
         "",
-        "a policy file (save_policy) whose actor, critic and observation norm θ⁰ is instead of "
-        "the seeded init: fine-tuning, e.g. the shipped policy under ev.fr_delivery=firm. Its "
-        "observation layout, hidden_sizes and min_std must be the run's; PPO: every agent "
-        "starts from it. Empty: the seeded init. The seed still draws the days and the noise",
+        "a policy file (save_policy) to start from: its actor, critic and observation norm "
+        "replace the seeded init (fine-tuning, e.g. the shipped policy under "
+        "ev.fr_delivery=firm). Its observation layout, hidden_sizes and min_std must be the "
+        "run's; PPO: every agent starts from it. Empty: the seeded init. The seed still draws "
+        "the days and the noise",
     )
     actor_lr: float = setting(
         1e-3, "Adam learning rate of the actor (paper: 1e-3)", min=0.0, max=1.0
