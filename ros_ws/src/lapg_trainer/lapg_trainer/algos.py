@@ -189,13 +189,26 @@ def load_init_policy(cfg: TrainConfig, obs_layout: Sequence[str]) -> ActorCritic
     return start
 
 
-def initial_policy(obs_layout: Sequence[str], cfg: TrainConfig, seed: int) -> ActorCritic:
-    """θ⁰, φ⁰ and the observation norm: the seeded init, or ``cfg.init_policy``'s (fine-tuning)."""
+def initial_policy(
+    obs_layout: Sequence[str], cfg: TrainConfig, seed: int, start: ActorCritic | None
+) -> ActorCritic:
+    """θ⁰, φ⁰ and the observation norm: the seeded init, or ``start``'s (``load_init_policy``:
+    the file of ``cfg.init_policy``, loaded once by the caller however many networks it builds)."""
     policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=seed, min_std=cfg.min_std)
-    start = load_init_policy(cfg, obs_layout)
     if start is not None:
         policy.load_state_dict(start.state_dict(), strict=True)
     return policy
+
+
+def shared_log_prob(
+    policy: ActorCritic, params: Mapping[str, torch.Tensor], obs: torch.Tensor, raw: torch.Tensor
+) -> torch.Tensor:
+    """log π_θ(u | o) summed over the action dims, with θ = ``params`` on observations already
+    normalised (the norm's buffers as identity): what a step's KL is measured with, offline and
+    on the EV hosts alike."""
+    buffers = identity_norm_buffers(policy)
+    mean, std, _ = functional_call(policy, (params, buffers), (obs,))
+    return torch.distributions.Normal(mean, std).log_prob(raw).sum(-1)
 
 
 class SharedLearner:
@@ -214,7 +227,7 @@ class SharedLearner:
         self.cfg = cfg
         self.agent_ids = tuple(agent_ids)
         self.n = len(self.agent_ids)
-        self.policy = initial_policy(obs_layout, cfg, cfg.seed)
+        self.policy = initial_policy(obs_layout, cfg, cfg.seed, load_init_policy(cfg, obs_layout))
         self.layout = FlatLayout.of(self.policy)
         self.params = dict(self.policy.named_parameters())
         lapg_cfg = cfg.lapg()
@@ -301,9 +314,7 @@ class SharedLearner:
     def _diagnostics(self, batch: Batch) -> tuple[float, float]:
         """Approximate KL and clip fraction of θ^{k+1} against the rollout's θ^k."""
         b = batch.select_agents(DIAG_AGENTS)
-        buffers = identity_norm_buffers(self.policy)
-        mean, std, _ = functional_call(self.policy, (self.params, buffers), (b.obs,))
-        logp = torch.distributions.Normal(mean, std).log_prob(b.raw_actions).sum(-1)
+        logp = shared_log_prob(self.policy, self.params, b.obs, b.raw_actions)
         return ppo.diagnostics(logp, b.old_log_prob, b.mask, self.cfg.clip_epsilon)
 
     def export_policy(self) -> ActorCritic:
@@ -373,7 +384,10 @@ class IndependentLearner:
         self.cfg = cfg
         self.agent_ids = tuple(agent_ids)
         self.n = len(self.agent_ids)
-        models = [initial_policy(obs_layout, cfg, agent_seed(cfg.seed, i)) for i in range(self.n)]
+        start = load_init_policy(cfg, obs_layout)
+        models = [
+            initial_policy(obs_layout, cfg, agent_seed(cfg.seed, i), start) for i in range(self.n)
+        ]
         self.model = models[0]  # the architecture for functional calls (weights unused)
         self.clip, self.eps = self.model.obs_norm.clip, self.model.obs_norm.eps
         params, _ = stack_module_state(models)

@@ -30,7 +30,7 @@ from ev_agents.checkpoint import flatten_parameters, parameter_layout, state_dic
 from tsodso_core.runfolder import atomic_write_bytes
 
 from . import ppo
-from .algos import initial_policy
+from .algos import initial_policy, load_init_policy
 from .config import TrainConfig, require_seed
 from .grads import FlatLayout
 from .lapg import LapgServer
@@ -87,7 +87,8 @@ class Coordinator:
         self.agent_ids = tuple(agent_ids)
         self.index = {a: i for i, a in enumerate(self.agent_ids)}
         self.days = list(days)
-        self.policy = initial_policy(obs_layout, cfg, cfg.seed)  # as SharedLearner's
+        start = load_init_policy(cfg, obs_layout)
+        self.policy = initial_policy(obs_layout, cfg, cfg.seed, start)  # as SharedLearner's
         self.params = dict(self.policy.named_parameters())
         self.layout = FlatLayout.of(self.policy)
         self.server = LapgServer(
@@ -134,8 +135,8 @@ class Coordinator:
     def apply(self, log: IterationLog) -> dict[str, float]:
         """Aggregate the uploads (in agent order), step, merge the observation moments."""
         step = self._last_step(log)
+        kl, clip = step.diagnostics() if step is not None else ("", "")
         if step is not None and self.cfg.target_kl > 0:  # ppo.kl_guarded_rate
-            kl = step.diagnostics()[0]
             rate = ppo.kl_guarded_rate(
                 self.server.actor_lr, kl, self.cfg.target_kl, self.cfg.actor_lr
             )
@@ -171,8 +172,8 @@ class Coordinator:
             "aggregate_sq_norm": info.aggregate_sq_norm,
             "episode_reward_gbp": log.reward_gbp,
             "actor_lr": actor_lr,
-            "last_step_kl": "" if step is None else step.diagnostics()[0],
-            "last_step_clip_fraction": "" if step is None else step.diagnostics()[1],
+            "last_step_kl": kl,
+            "last_step_clip_fraction": clip,
         }
 
     def _last_step(self, log: IterationLog) -> ppo.StepMeasure | None:

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch.func import functional_call
 
 from ev_agents.checkpoint import load_flat_parameters, state_dict_sha256
 from ev_agents.network import ActorCritic, PolicyStep
@@ -31,10 +30,11 @@ from .algos import (
     episode_generator,
     episode_gradients,
     normalised_obs,
+    shared_log_prob,
     step_with_noise,
 )
 from .config import TrainConfig
-from .grads import FlatLayout, identity_norm_buffers
+from .grads import FlatLayout
 from .lapg import LapgAgents, Selection
 from .rollout import Episode
 
@@ -162,9 +162,7 @@ class EdgeLearner:
         d = self.step_data
         if d is None or d.iteration != iteration - 1:
             return None
-        buffers = identity_norm_buffers(self.policy)
-        mean, std, _ = functional_call(self.policy, (self.params, buffers), (d.obs,))
-        logp = torch.distributions.Normal(mean, std).log_prob(d.raw_actions).sum(-1)
+        logp = shared_log_prob(self.policy, self.params, d.obs, d.raw_actions)
         return ppo.StepMeasure.of(logp, d.old_log_prob, d.mask, self.cfg.clip_epsilon)
 
     def act(self, obs: np.ndarray) -> PolicyStep:
