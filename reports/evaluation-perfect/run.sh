@@ -3,12 +3,14 @@
 # AMD EPYC, CI's), where the TSO's commitments differ from those of reports/evaluation/
 # (reports/README.md, "On another machine"). tests/tsodso_experiments/test_perfect_reproduces.py
 # re-evaluates one day of the reference step.
-#   reports/evaluation-perfect/run.sh [STEP ...]   steps: reference admm firm admm-mpc learned
+#   reports/evaluation-perfect/run.sh [STEP ...]   steps: reference shipped admm firm admm-mpc
+#                                                  learned
 #                                                  compare frequency firm-learned firm-admm
 #                                                  firm-admm-mpc firm-compare (default:
 #                                                  reference, the committed table)
 # reference: the oracle, the policy trained under perfect and the rules, into this folder (as
-# committed on 2026-12-18); admm, firm, admm-mpc: into admm/, firm/, admm-mpc/ (each resumable);
+# committed on 2026-12-18); shipped: the shipped default policy into shipped/; admm, firm,
+# admm-mpc: into admm/, firm/, admm-mpc/ (each resumable);
 # learned: the declared-trained LA-DPPO and DPPO seeds of reports/learning-bound/ (its kept
 # policies; PPO's policy sets are not kept) into learned/<algo>-seed<k>/; compare: the table
 # (table.md, summary.json) over the days every folder has. LEARNED_FROM and LEARNED_TO name
@@ -34,6 +36,7 @@ source scripts/env.sh
 OUT=reports/evaluation-perfect
 D=(--days december --set ev.forecast=perfect --resume --no-progress)
 PERFECT_TRAINED=policies/la-dppo-ieee33-120ev-seed0.pt
+SHIPPED=policies/la-dppo-ieee33-120ev-guarded-seed1.pt  # today's default (declared-trained)
 LEARNED_FROM=${LEARNED_FROM:-reports/learning-bound/policies}
 LEARNED_TO=$OUT/${LEARNED_TO:-learned}
 FIRM_RUNS=${FIRM_RUNS:-runs/learning-presence runs/learning-ppo/e4m4lr1e-4}
@@ -46,6 +49,8 @@ for step in "${steps[@]}"; do
       ./scripts/evaluate \
         --policy "$PERFECT_TRAINED,oracle,rule:price_following,rule:uncoordinated" \
         --out "$OUT" "${D[@]}" ;;
+    shipped)  # the shipped default policy (trained under declared) under perfect: issue 21 §2
+      ./scripts/evaluate --policy "$SHIPPED" --out "$OUT/shipped" "${D[@]}" ;;
     admm)  # the EVs known, the feeder's demand/PV over 5 reduced scenarios
       ./scripts/evaluate --policy admm,admm-perfect --out "$OUT/admm" "${D[@]}" ;;
     firm)
@@ -79,7 +84,7 @@ for step in "${steps[@]}"; do
     frequency)  # priced and per-EV firm FR side by side (compare/frequency.md)
       python -m tsodso_experiments.frequency --folder "priced=$OUT" --folder "firm, per EV=$OUT/firm" \
         --methods "oracle,rule:price_following,$PERFECT_TRAINED" --out "$OUT/compare" ;;
-    *) echo "run.sh: unknown step '$step' (reference admm firm admm-mpc learned compare frequency firm-learned firm-admm firm-admm-mpc firm-compare)" >&2
+    *) echo "run.sh: unknown step '$step' (reference shipped admm firm admm-mpc learned compare frequency firm-learned firm-admm firm-admm-mpc firm-compare)" >&2
        exit 2 ;;
   esac
 done
