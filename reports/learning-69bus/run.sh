@@ -70,7 +70,8 @@ for step in "${steps[@]}"; do
       # looked at before the others are trained, not chosen), at 500, 600 and 700 EVs, beside
       # the shipped 120-EV policy, price-following and the oracle. The policies at every size
       # first (a few minutes a size once its days are warm), then the oracle day by day at each
-      # size in turn (about 5 minutes a day at 500 EVs here, into oracle/), so a session cut short
+      # size in turn (about 30 s a day at 500 EVs here since 2026-12-25, 5 minutes before the EV
+      # block's supported variables; into oracle/), so a session cut short
       # leaves the same days at every size; compare/ then compares each size on the days all
       # methods have (summary.json stays the policies' month).
       if [ -n "${SEED:-}" ]; then

@@ -37,6 +37,7 @@ def dispatch_constraints(
     energy_kwh: np.ndarray,
     period_h: float,
     travel_slack_kwh: Any | None = None,
+    supported: bool = False,
 ) -> tuple[list[Any], list[Any]]:
     """(bounds and energy balance, departure guarantee) over the ticks from ``start_tick``.
 
@@ -53,6 +54,13 @@ def dispatch_constraints(
     reaches, as the mapping then charges at full power. ``travel_slack_kwh`` (a (T, n) variable,
     ≥ 0, or None): trip energy the battery does not give (an EV that left short drives on
     another source and stops at E̲, as ``next_energy`` does); the caller prices it.
+
+    ``supported``: the caller's P^c, P^d are zero by construction where the EV is away, R where
+    ``r_cap_kw`` is 0 and the travel slack off the trip ticks (``EvBlock``'s variables exist
+    only where they can be non-zero). The bounds are then stated on those entries only: a bound
+    0 ≤ x ≤ 0 leaves an interior-point method no interior, and the oracle's day program at 500
+    EVs stalled on them (``tsodso_baselines.day_problem``). Off them every dropped bound holds
+    by the energy bounds (P = R = 0 there), so the feasible set is the same.
     """
     import cvxpy as cp  # here, so that mapping actions does not load the solver
 
@@ -64,25 +72,74 @@ def dispatch_constraints(
     driven: Any = plan.travel_energy_kwh[sl]  # the trip energy the battery gives
     if travel_slack_kwh is not None:
         driven = driven - travel_slack_kwh
-    bounds = [
-        pc <= pmax * a,
-        pd <= pmax * a,
-        r <= r_cap_kw,
-        p - r >= -pmax,
-        p - r >= cp.multiply(limits.e_min_kwh[None, :] - e_now, eta / dt),
-        p <= cp.multiply(limits.e_max_kwh[None, :] - e_now, 1.0 / (eta * dt)),
+    if supported:
+        bounds = _supported_bounds(pc, pd, r, e_now, limits, a > 0, r_cap_kw, dt)
+    else:
+        bounds = [
+            pc <= pmax * a,
+            pd <= pmax * a,
+            r <= r_cap_kw,
+            p - r >= -pmax,
+            p - r >= cp.multiply(limits.e_min_kwh[None, :] - e_now, eta / dt),
+            p <= cp.multiply(limits.e_max_kwh[None, :] - e_now, 1.0 / (eta * dt)),
+        ]
+    bounds += [
         e[0] == np.asarray(energy_kwh, dtype=float),
         e[1:] == e_now + dt * (cp.multiply(pc, eta) - cp.multiply(pd, 1.0 / eta)) - driven,
         e >= np.broadcast_to(limits.e_min_kwh, (T + 1, n)),
         e <= np.broadcast_to(limits.e_max_kwh, (T + 1, n)),
     ]
     if travel_slack_kwh is not None:
-        bounds.append(travel_slack_kwh <= plan.travel_energy_kwh[sl])
+        travel = plan.travel_energy_kwh[sl]
+        if supported:
+            trip = np.flatnonzero(travel.ravel() > 0)
+            if trip.size:
+                bounds.append(cp.vec(travel_slack_kwh, order="C")[trip] <= travel.ravel()[trip])
+        else:
+            bounds.append(travel_slack_kwh <= travel)
     need = np.stack([need_next_kwh(plan, limits, t, dt) for t in range(sl.start, sl.stop)])
     need = np.minimum(need, full_charging_kwh(plan, limits, start_tick, energy_kwh, T, dt))
     tt, ii = np.nonzero(np.isfinite(need))
     departures = [cp.vec(e[1:], order="C")[tt * n + ii] >= need[tt, ii]] if tt.size else []
     return bounds, departures
+
+
+def _supported_bounds(
+    pc: Any,
+    pd: Any,
+    r: Any,
+    e_now: Any,
+    limits: EvLimits,
+    plugged: np.ndarray,
+    r_cap_kw: np.ndarray,
+    dt: float,
+) -> list[Any]:
+    """:func:`dispatch_constraints`' power bounds on the plugged-in entries (R's cap where it is
+    positive), for variables that are zero elsewhere by construction (``supported``)."""
+    import cvxpy as cp
+
+    n = plugged.shape[1]
+    on = np.flatnonzero(plugged.ravel())  # (t, i) in C order: t * n + i
+    if not on.size:
+        return []
+    ev = on % n
+    pmax, eta = limits.p_max_kw[ev], limits.efficiency[ev]
+
+    def at(x: Any, rows: np.ndarray) -> Any:
+        return cp.vec(x, order="C")[rows]
+
+    p_on, r_on, e_on = at(pc, on) - at(pd, on), at(r, on), at(e_now, on)
+    cap = np.flatnonzero(r_cap_kw.ravel() > 0)
+    out = [
+        at(pc, on) <= pmax,
+        at(pd, on) <= pmax,
+        p_on - r_on >= -pmax,
+        p_on - r_on >= cp.multiply(limits.e_min_kwh[ev] - e_on, eta / dt),
+        p_on <= cp.multiply(limits.e_max_kwh[ev] - e_on, 1.0 / (eta * dt)),
+    ]
+    if cap.size:
+        out.append(at(r, cap) <= r_cap_kw.ravel()[cap])
+    return out
 
 
 def full_charging_kwh(

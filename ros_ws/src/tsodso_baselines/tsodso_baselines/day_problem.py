@@ -36,6 +36,7 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sp
 
 from dso_node.distflow import DistFlowModel
 from ev_agents.day_program import dispatch_constraints
@@ -170,9 +171,16 @@ class EvBlock:
     with pooled firm FR (``EvDay.fr_pool_award_kw``) R ≤ 2P̄·A per EV and Σ R ≤ the award per
     pool and tick instead of R ≤ R̃·A (a pool's EVs may hold one another's share). A block
     must hold whole pools (an ADMM group of a station is one).
+
+    ``supported`` (default): P^c, P^d, Q are variables only where the EV is plugged in, R only
+    where its cap is positive, the stranded energy only on trip ticks (:func:`supported_variable`),
+    and the bounds and cone are stated there only: the same program with an interior.
+    ``supported=False`` puts a variable on every tick and EV (the statement before 2026-12-25,
+    kept as the reference of ``tests/tsodso_baselines/test_supported_program.py`` and
+    ``benchmarks/oracle_day.py``).
     """
 
-    def __init__(self, ev: EvDay) -> None:
+    def __init__(self, ev: EvDay, supported: bool = True) -> None:
         T, n, t0 = ev.horizon, ev.n, ev.start_tick
         window = slice(t0, ev.n_ticks)
         lim, plan = ev.limits, ev.plan
@@ -180,40 +188,56 @@ class EvBlock:
         smax = lim.s_max_kva
         dt = TICK_H
         self.ev = ev
-        self.pc = cp.Variable((T, n), nonneg=True)
-        self.pd = cp.Variable((T, n), nonneg=True)
-        self.q = cp.Variable((T, n))
-        self.r = cp.Variable((T, n), nonneg=True)
-        self.e = cp.Variable((T + 1, n))
-        p = self.pc - self.pd
+        plugged = plan.connected[window].astype(bool)
         r_sched = ev.fr_scheduled_kw[window] * a
         pooled = ev.fr_pool_award_kw is not None and ev.fr_pool_of is not None
         r_cap = 2.0 * lim.p_max_kw[None, :] * a if pooled else r_sched
-        energy = plan.e_init_kwh if ev.energy_kwh is None else ev.energy_kwh
-        self.stranded = (
-            None if ev.stranded_gbp_per_kwh is None else cp.Variable((T, n), nonneg=True)
-        )
-        cons, departures = dispatch_constraints(
-            self.pc, self.pd, self.r, self.e, lim, plan, r_cap, t0, energy, dt, self.stranded
-        )
-        if pooled:
-            award = np.asarray(ev.fr_pool_award_kw, dtype=float)[window]
-            for k in np.unique(ev.fr_pool_of):
-                cols = np.flatnonzero(ev.fr_pool_of == k)
-                cons.append(cp.sum(self.r[:, cols], axis=1) <= award[:, k])
-        cons.append(
-            cp.SOC(
-                cp.vec(smax[None, :] * a, order="C"),
-                cp.vstack([cp.vec(p, order="C"), cp.vec(self.q, order="C")]),
-                axis=0,
-            )
-        )
         if ev.fr_firm_kw is not None:  # firm FR: hold up to R̂; R's price makes it all it can
             # Not R = R̂: R̂ is planned on the declared session, and an EV that arrives later or
             # stays longer than declared may not hold all of it (2016-12-04 under declared: one
             # EV made the oracle's day infeasible). The environment's mapping holds
             # min(R̂, P_ceil − P_floor) too.
-            cons.append(self.r <= np.minimum(ev.fr_firm_kw[window] * a, r_sched))
+            r_cap = np.minimum(r_cap, np.minimum(ev.fr_firm_kw[window] * a, r_sched))
+        var = supported_variable if supported else _dense_variable
+        self.pc = var(plugged, nonneg=True)
+        self.pd = var(plugged, nonneg=True)
+        self.q = var(plugged)
+        self.r = var(r_cap > 0, nonneg=True)
+        self.e = cp.Variable((T + 1, n))
+        p = self.pc - self.pd
+        energy = plan.e_init_kwh if ev.energy_kwh is None else ev.energy_kwh
+        trips = plan.travel_energy_kwh[window] > 0
+        self.stranded = None if ev.stranded_gbp_per_kwh is None else var(trips, nonneg=True)
+        cons, departures = dispatch_constraints(
+            self.pc,
+            self.pd,
+            self.r,
+            self.e,
+            lim,
+            plan,
+            r_cap,
+            t0,
+            energy,
+            dt,
+            self.stranded,
+            supported=supported,
+        )
+        if pooled:
+            award = np.asarray(ev.fr_pool_award_kw, dtype=float)[window]
+            for k in np.unique(ev.fr_pool_of):
+                cols = np.flatnonzero(ev.fr_pool_of == k)
+                ticks = np.flatnonzero((r_cap[:, cols] > 0).any(axis=1))
+                if ticks.size:
+                    cons.append(cp.sum(self.r[ticks][:, cols], axis=1) <= award[ticks, k])
+        on = np.flatnonzero(plugged.ravel()) if supported else np.arange(T * n)
+        if on.size:
+            cons.append(
+                cp.SOC(
+                    (smax[None, :] * a).ravel()[on],
+                    cp.vstack([cp.vec(p, order="C")[on], cp.vec(self.q, order="C")[on]]),
+                    axis=0,
+                )
+            )
         cons += departures
         self.constraints = cons
         lfr = ev.fr_price_gbp_per_kw_h[window, None]
@@ -252,6 +276,29 @@ class EvBlock:
         q = np.where(a, self.q.value, 0.0)
         r = np.where(a, np.maximum(self.r.value, 0.0), 0.0)
         return Schedule(p, q, r)
+
+
+def supported_variable(support: np.ndarray, nonneg: bool = False) -> Any:
+    """A (T, n) expression that is a variable on the True entries of ``support`` and 0 elsewhere.
+
+    The EVs' P^c, P^d, Q and R are zero by the dispatch physics wherever an EV is away (and R
+    where R̃ is 0): a variable there, held by 0 ≤ x ≤ 0 or a cone ‖(P, Q)‖ ≤ 0, gives the
+    program no interior. Clarabel then stalls near the optimum (the 69-bus oracle day at 500
+    EVs: over 80 iterations of short steps, ended "inaccurate", ~300 s) where the same program
+    over the supported entries only solves to "optimal" in ~80 full iterations (~30 s).
+    """
+    t, n = support.shape
+    on = np.flatnonzero(support.ravel())
+    if not on.size:
+        return cp.Constant(np.zeros((t, n)))
+    v = cp.Variable(on.size, nonneg=nonneg)
+    scatter = sp.csc_matrix((np.ones(on.size), (on, np.arange(on.size))), shape=(t * n, on.size))
+    return cp.reshape(scatter @ v, (t, n), order="C")
+
+
+def _dense_variable(support: np.ndarray, nonneg: bool = False) -> cp.Variable:
+    """A variable on every entry of ``support``'s shape (``EvBlock(supported=False)``)."""
+    return cp.Variable(support.shape, nonneg=nonneg)
 
 
 # ------------------------------------------------------------------------------- feeder
