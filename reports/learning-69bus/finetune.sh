@@ -5,7 +5,7 @@
 # of a seeded init, at actor rate LR (default 1e-4) guarded by the step's KL (train.target_kl
 # 0.01, the default), on run.sh's 48 training Wednesdays (warm them first: run.sh 800 warm).
 #   reports/learning-69bus/finetune.sh [ITERATIONS] [STEP ...]
-#   (default 300 iterations; steps: train november december; default all)
+#   (default 300 iterations; steps: train november december diagnostics; default the first three)
 # train: the runs (SEEDS, default "0") into runs/learning-69bus-finetune-lr$LR/, their final
 #   policies kept in finetune-lr$LR/policies/;
 # november: each fine-tuned policy and the shipped one on the 30 November training days at
@@ -13,7 +13,10 @@
 # december: the November choice at 500, 600 and 700 EVs (finetune-lr$LR/december-<n>ev/; the
 #   days' commitments solved first), then compare/ beside the seed trained from scratch, the
 #   shipped policy, price-following (december-seed0-<n>ev/) and the oracle's days
-#   (december-seed0-<n>ev/oracle/), on the days all of them have.
+#   (december-seed0-<n>ev/oracle/), on the days all of them have;
+# diagnostics: tsodso_experiments.diagnostics of the November choice at 700 EVs over December,
+#   with the oracle beside it on DIAG_DAY (default 2016-12-11, the month's worst day for it),
+#   into finetune-lr$LR/diagnostics-700ev/.
 # Resumable: a finished run is kept, one cut off resumes from its checkpoint, evaluations go on
 # with the days they lack. PARALLEL (default 1) is how many warm-up jobs share the machine.
 set -euo pipefail
@@ -36,6 +39,15 @@ DAYS=$(python3 -c "import datetime as d; s=d.date(2016,1,6); print(' '.join(str(
 # shellcheck disable=SC1091
 source scripts/env.sh
 mkdir -p "$RUNS" "$OUT"
+choice() {  # November's choice: the fine-tuned seed with the highest total, or "shipped"
+  python3 -c "
+import json
+d = json.load(open('$OUT/november/summary.json'))['methods']
+seeds = d['la-dppo']['cumulative_total_gbp_per_seed']
+k = max(seeds, key=seeds.get)
+shipped = [v['cumulative_total_gbp'] for m, v in d.items() if m.endswith('$(basename "$SHIPPED")')]
+print(k if not shipped or seeds[k] > shipped[0] else 'shipped')"
+}
 for step in "${steps[@]}"; do
   case "$step" in
     train)
@@ -66,13 +78,7 @@ for step in "${steps[@]}"; do
         --evaluations "$OUT/november/shipped" --out "$OUT/november" ;;
     december)  # the November choice: the fine-tuned seed with the highest total, or the
       # shipped policy where it is higher (then nothing new to evaluate)
-      best=$(python3 -c "
-import json
-d = json.load(open('$OUT/november/summary.json'))['methods']
-seeds = d['la-dppo']['cumulative_total_gbp_per_seed']
-k = max(seeds, key=seeds.get)
-shipped = [v['cumulative_total_gbp'] for m, v in d.items() if m.endswith('$(basename "$SHIPPED")')]
-print(k if not shipped or seeds[k] > shipped[0] else 'shipped')")
+      best=$(choice)
       echo "finetune.sh: November's choice: $best" >&2
       [ "$best" = shipped ] && { echo "finetune.sh: the shipped policy stays: no December step" >&2; continue; }
       for n in 500 600 700; do
@@ -88,6 +94,13 @@ print(k if not shipped or seeds[k] > shipped[0] else 'shipped')")
         python -m tsodso_experiments.compare --evaluations "$OUT/december-${n}ev" "$REF-${n}ev" \
           --out "$OUT/december-${n}ev/compare-month" > /dev/null
       done ;;
-    *) echo "finetune.sh: unknown step '$step' (train november december)" >&2; exit 2 ;;
+    diagnostics)
+      best=$(choice)
+      pt=$OUT/policies/la-dppo-seed$best.pt
+      [ "$best" = shipped ] && pt=$SHIPPED
+      python -m tsodso_experiments.diagnostics --scenario "$TEST" --set ev.n_ev=700 \
+        --policy "$pt" --days december \
+        --day "${DIAG_DAY:-2016-12-11}" --out "$OUT/diagnostics-700ev" ;;
+    *) echo "finetune.sh: unknown step '$step' (train november december diagnostics)" >&2; exit 2 ;;
   esac
 done
