@@ -283,9 +283,9 @@ def supported_variable(support: np.ndarray, nonneg: bool = False) -> Any:
 
     The EVs' P^c, P^d, Q and R are zero by the dispatch physics wherever an EV is away (and R
     where R̃ is 0): a variable there, held by 0 ≤ x ≤ 0 or a cone ‖(P, Q)‖ ≤ 0, gives the
-    program no interior. Clarabel then stalls near the optimum (the 69-bus oracle day at 500
-    EVs: over 80 iterations of short steps, ended "inaccurate", ~300 s) where the same program
-    over the supported entries only solves to "optimal" in ~80 full iterations (~30 s).
+    program no interior. Clarabel then creeps to the optimum in short steps: the 69-bus oracle
+    day at 500 EVs took 93 iterations and 435 s, the same program over the supported entries 75
+    iterations and 27 s (``benchmarks/oracle_day.py``, quiet cores).
     """
     t, n = support.shape
     on = np.flatnonzero(support.ravel())
