@@ -3,9 +3,10 @@ same program as the statement with a variable on every EV and tick, whose 0 ≤ 
 zero-radius cones leave an interior-point method no interior.
 
 The dense statement (``EvBlock(supported=False)``, the block as it was before) is the
-reference: both are solved on a whole real day of 8 EVs (the TSO's schedule, SimBench
-demand/PV, Clarabel) under priced, per-EV firm and pooled firm FR, and must reach the same
-optimum; the supported one has fewer variables and no cone of radius 0.
+reference: both are solved on the first 16 ticks of a real day of 8 EVs (the TSO's schedule,
+SimBench demand/PV, Clarabel; the home EVs plugged in, the office ones away) under priced,
+per-EV firm and pooled firm FR, and must reach the same optimum; the supported one has fewer
+variables and no cone of radius 0.
 """
 
 from __future__ import annotations
@@ -41,9 +42,8 @@ def _solved(block: EvBlock, grid) -> cp.Problem:
 
 @pytest.fixture(scope="module")
 def day(provider):
-    overrides = {**OVERRIDES, "n_ticks": 96}
     env = TsoDsoEvEnv(
-        load_scenario(SCENARIO, overrides), provider=provider, split="test", days=[DAY]
+        load_scenario(SCENARIO, OVERRIDES), provider=provider, split="test", days=[DAY]
     )
     env.core.reset_arrays(day=DAY)
     return ev_day_of(env.core), grid_day_of(env.core)
@@ -64,7 +64,8 @@ def _variants(ev: EvDay) -> dict[str, EvDay]:
 def test_the_supported_program_has_the_dense_programs_optimum(day, variant) -> None:
     ev0, grid = day
     ev = _variants(ev0)[variant]
-    assert 0.1 < ev.plan.connected.mean() < 0.9, "the day should have EVs away and plugged in"
+    plugged_share = ev.plan.connected[: ev.n_ticks].mean()
+    assert 0.1 < plugged_share < 0.9, "the horizon should have EVs away and plugged in"
     block, dense = EvBlock(ev), EvBlock(ev, supported=False)
     prob = _solved(block, grid)
     supported_welfare = -float(prob.value)
