@@ -31,13 +31,11 @@ import time
 from pathlib import Path
 
 import _paths  # noqa: F401  (the workspace's packages on sys.path)
-import cvxpy as cp
 
 ROOT = Path(__file__).resolve().parents[1]
 
 from tsodso_baselines.clarabel_solver import CLARABEL_SOLVER  # noqa: E402
-from tsodso_baselines.day_problem import EvBlock, FeederBlock  # noqa: E402
-from tsodso_baselines.oracle import ev_day_of, grid_day_of  # noqa: E402
+from tsodso_baselines.oracle import centralised_program, ev_day_of, grid_day_of  # noqa: E402
 from tsodso_core.scenario import load_scenario  # noqa: E402
 from tsodso_env.env import TsoDsoEvEnv  # noqa: E402
 
@@ -45,20 +43,9 @@ SCENARIOS = {"ieee33": "ieee33_test_day.yaml", "ieee69": "ieee69_test_day.yaml"}
 TOL = 1e-7  # the oracle's tolerance (day_problem.solve)
 
 
-def day_program(core, supported: bool) -> cp.Problem:
-    """The oracle's program of the day ``core`` was reset to (``oracle.solve_centralised``)."""
-    ev, grid = ev_day_of(core), grid_day_of(core)
-    block = EvBlock(ev, supported=supported)
-    p_bus, q_bus = block.bus_injections(grid.model.feeder.n_bus)
-    feeder = FeederBlock(grid.model, grid.price_gbp_per_kwh, grid.cases[0], p_bus, q_bus)
-    return cp.Problem(
-        cp.Minimize(feeder.cost_gbp - block.value_gbp), block.constraints + feeder.constraints
-    )
-
-
 def measure(core, supported: bool) -> dict:
     """Size, compile and solve seconds, iterations, status and optimum of one formulation."""
-    prob = day_program(core, supported)
+    prob = centralised_program(ev_day_of(core), grid_day_of(core), supported).problem
     t0 = time.perf_counter()
     data, _, _ = prob.get_problem_data(CLARABEL_SOLVER)
     compile_s = time.perf_counter() - t0

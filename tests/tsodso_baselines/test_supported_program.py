@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 from small_scenario import OVERRIDES, SCENARIO
 
-from tsodso_baselines.day_problem import EvBlock, EvDay, FeederBlock, solve, supported_variable
-from tsodso_baselines.oracle import ev_day_of, grid_day_of
+from tsodso_baselines.day_problem import EvBlock, EvDay, solve, supported_variable
+from tsodso_baselines.oracle import CentralisedProgram, centralised_program, ev_day_of, grid_day_of
 from tsodso_core.scenario import load_scenario
 from tsodso_env.env import TsoDsoEvEnv
 
@@ -29,15 +29,11 @@ pytestmark = pytest.mark.fast
 DAY = dt.date(2016, 12, 3)
 
 
-def _solved(block: EvBlock, grid) -> cp.Problem:
-    """The day's program of ``block`` and the feeder of ``grid``, solved."""
-    p_bus, q_bus = block.bus_injections(grid.model.feeder.n_bus)
-    feeder = FeederBlock(grid.model, grid.price_gbp_per_kwh, grid.cases[0], p_bus, q_bus)
-    prob = cp.Problem(
-        cp.Minimize(feeder.cost_gbp - block.value_gbp), block.constraints + feeder.constraints
-    )
-    solve(prob)
-    return prob
+def _solved(ev: EvDay, grid, supported: bool) -> CentralisedProgram:
+    """The oracle's program of the day in one formulation, solved."""
+    day = centralised_program(ev, grid, supported)
+    solve(day.problem)
+    return day
 
 
 @pytest.fixture(scope="module")
@@ -66,9 +62,10 @@ def test_the_supported_program_has_the_dense_programs_optimum(day, variant) -> N
     ev = _variants(ev0)[variant]
     plugged_share = ev.plan.connected[: ev.n_ticks].mean()
     assert 0.1 < plugged_share < 0.9, "the horizon should have EVs away and plugged in"
-    block, dense = EvBlock(ev), EvBlock(ev, supported=False)
-    prob = _solved(block, grid)
+    day_s = _solved(ev, grid, supported=True)
+    block, prob = day_s.ev_block, day_s.problem
     supported_welfare = -float(prob.value)
+    dense = EvBlock(ev, supported=False)  # the reference's constraints, to test the point in
     # the supported optimum is a point of the dense program (no bound was lost) ...
     for name in ("pc", "pd", "q", "r", "e", "stranded"):
         if getattr(dense, name) is not None:
@@ -77,7 +74,7 @@ def test_the_supported_program_has_the_dense_programs_optimum(day, variant) -> N
     assert worst < 1e-6, f"the supported optimum violates the dense program by {worst}"
     # ... and no better than its optimum, to the solver's tolerance (the dense solve is the
     # less accurate one: it ends "inaccurate" on some days, 2e-6 of the welfare off)
-    dense_prob = _solved(dense, grid)
+    dense_prob = _solved(ev, grid, supported=False).problem
     assert supported_welfare == pytest.approx(-float(dense_prob.value), rel=1e-5)
     n_vars = sum(v.size for v in prob.variables())
     away = int((~ev.plan.connected[: ev.n_ticks]).sum())

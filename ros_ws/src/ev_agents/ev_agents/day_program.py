@@ -128,11 +128,12 @@ def _supported_bounds(
     def at(x: Any, rows: np.ndarray) -> Any:
         return cp.vec(x, order="C")[rows]
 
-    p_on, r_on, e_on = at(pc, on) - at(pd, on), at(r, on), at(e_now, on)
+    pc_on, pd_on, r_on, e_on = at(pc, on), at(pd, on), at(r, on), at(e_now, on)
+    p_on = pc_on - pd_on
     cap = np.flatnonzero(r_cap_kw.ravel() > 0)
     out = [
-        at(pc, on) <= pmax,
-        at(pd, on) <= pmax,
+        pc_on <= pmax,
+        pd_on <= pmax,
         p_on - r_on >= -pmax,
         p_on - r_on >= cp.multiply(limits.e_min_kwh[ev] - e_on, eta / dt),
         p_on <= cp.multiply(limits.e_max_kwh[ev] - e_on, 1.0 / (eta * dt)),

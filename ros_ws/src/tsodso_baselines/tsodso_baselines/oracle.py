@@ -85,17 +85,36 @@ class DayPlanResult:
     solve_s: float
 
 
-def solve_centralised(ev: EvDay, grid: GridDay, tol: float = 1e-7) -> DayPlanResult:
-    """All EVs and the feeder (every case weighted by its probability) in one program."""
-    evb = EvBlock(ev)
-    n_bus = grid.model.feeder.n_bus
-    p_bus, q_bus = evb.bus_injections(n_bus)
+@dataclass(frozen=True)
+class CentralisedProgram:
+    """The day's one program (not solved): the EV block, a feeder block per case, the expected
+    DSO cost (GBP) and ``min cost − FR value`` over them."""
+
+    problem: cp.Problem
+    ev_block: EvBlock
+    feeders: list[FeederBlock]
+    cost_gbp: cp.Expression
+
+
+def centralised_program(ev: EvDay, grid: GridDay, supported: bool = True) -> CentralisedProgram:
+    """All EVs and the feeder (every case weighted by its probability) in one program;
+    ``supported``: ``EvBlock``'s (False: its dense reference statement)."""
+    evb = EvBlock(ev, supported=supported)
+    p_bus, q_bus = evb.bus_injections(grid.model.feeder.n_bus)
     feeders = [FeederBlock(grid.model, grid.price_gbp_per_kwh, c, p_bus, q_bus) for c in grid.cases]
     cost = sum(c.probability * f.cost_gbp for c, f in zip(grid.cases, feeders, strict=True))
     cons = list(evb.constraints)
     for f in feeders:
         cons += f.constraints
-    prob = cp.Problem(cp.Minimize(cost - evb.value_gbp), cons)
+    return CentralisedProgram(
+        cp.Problem(cp.Minimize(cost - evb.value_gbp), cons), evb, feeders, cost
+    )
+
+
+def solve_centralised(ev: EvDay, grid: GridDay, tol: float = 1e-7) -> DayPlanResult:
+    """:func:`centralised_program`, solved: the schedule, its value and the LMPs it expects."""
+    day = centralised_program(ev, grid)
+    prob, evb, feeders, cost = day.problem, day.ev_block, day.feeders, day.cost_gbp
     t0 = time.perf_counter()
     solve(prob, tol)
     lmps = [f.lmps(c.probability) for c, f in zip(grid.cases, feeders, strict=True)]
