@@ -4,10 +4,9 @@
 # (reports/README.md, "On another machine"). tests/tsodso_experiments/test_perfect_reproduces.py
 # re-evaluates one day of the reference step.
 #   reports/evaluation-perfect/run.sh [STEP ...]   steps: reference shipped admm firm admm-mpc
-#                                                  learned
-#                                                  compare frequency firm-learned firm-admm
-#                                                  firm-admm-mpc firm-compare (default:
-#                                                  reference, the committed table)
+#                                                  learned compare frequency firm-learned
+#                                                  firm-admm firm-admm-mpc firm-compare
+#                                                  (default: reference, the committed table)
 # reference: the oracle, the policy trained under perfect and the rules, into this folder (as
 # committed on 2026-12-18); shipped: the shipped default policy into shipped/; admm, firm,
 # admm-mpc: into admm/, firm/, admm-mpc/ (each resumable);
