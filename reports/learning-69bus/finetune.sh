@@ -5,6 +5,11 @@
 # of a seeded init, at actor rate LR (default 1e-4) guarded by the step's KL (train.target_kl
 # 0.01, the default), on run.sh's 48 training Wednesdays (warm them first: run.sh 800 warm).
 #   reports/learning-69bus/finetune.sh [ITERATIONS] [STEP ...]
+#   INIT=<policy.pt> TRAIN=winter TAG=-winter LR=1e-3 reports/learning-69bus/finetune.sh 300
+# INIT (default the shipped policy) is the policy it starts from and is chosen against;
+# TRAIN=wednesdays (default) or winter (every day of January and February, whose loads are
+# December's: warm them with python -m tsodso_env.warm --scenario $SCENARIO --split train
+# --days ...); TAG names the variant in the folders (default none).
 #   (default 300 iterations; steps: train november december diagnostics; default the first three)
 # train: the runs (SEEDS, default "0") into runs/learning-69bus-finetune-lr$LR/, their final
 #   policies kept in finetune-lr$LR/policies/;
@@ -30,22 +35,29 @@ SEEDS=${SEEDS:-0}
 P=${PARALLEL:-1}
 SCENARIO=config/scenarios/ieee69_train.yaml
 TEST=config/scenarios/ieee69_test_day.yaml
-SHIPPED=policies/la-dppo-ieee33-120ev-guarded-seed1.pt
-RUNS=runs/learning-69bus-finetune-lr$LR
-OUT=reports/learning-69bus/finetune-lr$LR
+SHIPPED=${INIT:-policies/la-dppo-ieee33-120ev-guarded-seed1.pt}
+TAG=${TAG:-}
+RUNS=runs/learning-69bus-finetune-lr$LR$TAG
+OUT=reports/learning-69bus/finetune-lr$LR$TAG
+START=$OUT/november/shipped  # the start policy's November (named for the default start)
+[ -n "${INIT:-}" ] && START=$OUT/november/start
 REF=reports/learning-69bus/december-seed0  # + -<n>ev: the policies' and the oracle's days
-DAYS=$(python3 -c "import datetime as d; s=d.date(2016,1,6); print(' '.join(str(s+d.timedelta(weeks=k)) for k in range(48)))")
+case "${TRAIN:-wednesdays}" in
+  wednesdays) DAYS=$(python3 -c "import datetime as d; s=d.date(2016,1,6); print(' '.join(str(s+d.timedelta(weeks=k)) for k in range(48)))") ;;
+  winter) DAYS=$(python3 -c "import datetime as d; s=d.date(2016,1,1); print(' '.join(str(s+d.timedelta(days=k)) for k in range(60)))") ;;
+  *) echo "finetune.sh: TRAIN must be wednesdays or winter, not '$TRAIN'" >&2; exit 2 ;;
+esac
 ./scripts/bootstrap >&2
 # shellcheck disable=SC1091
 source scripts/env.sh
 mkdir -p "$RUNS" "$OUT"
-choice() {  # November's choice: the fine-tuned seed with the highest total, or "shipped"
+choice() {  # November's choice: the fine-tuned seed with the highest total, or "shipped" (INIT)
   python3 -c "
 import json
 d = json.load(open('$OUT/november/summary.json'))['methods']
 seeds = d['la-dppo']['cumulative_total_gbp_per_seed']
 k = max(seeds, key=seeds.get)
-shipped = [v['cumulative_total_gbp'] for m, v in d.items() if m.endswith('$(basename "$SHIPPED")')]
+shipped = [v['cumulative_total_gbp'] for m, v in d.items() if m == '$SHIPPED']
 print(k if not shipped or seeds[k] > shipped[0] else 'shipped')"
 }
 for step in "${steps[@]}"; do
@@ -68,19 +80,19 @@ for step in "${steps[@]}"; do
       reports/learning/keep_policies.sh "$RUNS" "$OUT/policies" ;;
     november)
       ./scripts/evaluate --scenario "$SCENARIO" --policy "$SHIPPED" --split train \
-        --days november --out "$OUT/november/shipped" --resume --no-progress
+        --days november --out "$START" --resume --no-progress
       for seed in $SEEDS; do
         ./scripts/evaluate --scenario "$SCENARIO" --policy "$OUT/policies/la-dppo-seed$seed.pt" \
           --split train --days november --out "$OUT/november/la-dppo-seed$seed" --resume \
           --no-progress
       done
       python -m tsodso_experiments.compare --learning "$OUT/november" \
-        --evaluations "$OUT/november/shipped" --out "$OUT/november" ;;
+        --evaluations "$START" --out "$OUT/november" ;;
     december)  # the November choice: the fine-tuned seed with the highest total, or the
       # shipped policy where it is higher (then nothing new to evaluate)
       best=$(choice)
       echo "finetune.sh: November's choice: $best" >&2
-      [ "$best" = shipped ] && { echo "finetune.sh: the shipped policy stays: no December step" >&2; continue; }
+      [ "$best" = shipped ] && { echo "finetune.sh: the start policy ($SHIPPED) stays: no December step" >&2; continue; }
       for n in 500 600 700; do
         python -m tsodso_env.warm --scenario "$TEST" --set "ev.n_ev=$n" --split test \
           --jobs "$P" --no-progress

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import json
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -12,25 +12,12 @@ from tsodso_experiments import finished_runs
 pytestmark = pytest.mark.fast
 
 
-def _run(runs: Path, name: str, algo: str, seed: int, rows: int, policy: str | None) -> Path:
-    d = runs / name
-    d.mkdir(parents=True)
-    cfg = {"algo": algo, "seed": seed, "iterations": 3}
-    (d / "train.json").write_text(json.dumps({"config": cfg, "command": "scripts/train"}))
-    lines = ["iteration,reward_total_gbp,uploads,upload_bytes,wall_s"]
-    lines += [f"{k + 1},1.0,120,1000,0.5" for k in range(rows)]
-    (d / "metrics.csv").write_text("\n".join(lines) + "\n")
-    if policy:
-        (d / policy).write_bytes(b"")
-    return d
-
-
 def test_finished_runs_are_listed_by_algo_and_seed_and_the_others_named(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], make_run: Callable[..., Path]
 ) -> None:
-    la = _run(tmp_path, "a", "la-dppo", 1, 3, "policy.pt")
-    ppo = _run(tmp_path, "b", "ppo", 0, 3, "ppo_policies.pt")
-    cut = _run(tmp_path, "c", "dppo", 2, 2, None)  # cut off: a checkpoint, no policy
+    la = make_run(tmp_path, "a", "la-dppo", 1, 3, "policy.pt")
+    ppo = make_run(tmp_path, "b", "ppo", 0, 3, "ppo_policies.pt")
+    cut = make_run(tmp_path, "c", "dppo", 2, 2, None)  # cut off: a checkpoint, no policy
     assert finished_runs.main([str(tmp_path)]) == 0
     out, err = capsys.readouterr()
     assert out.splitlines() == [

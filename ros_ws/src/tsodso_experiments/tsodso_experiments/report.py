@@ -16,6 +16,10 @@ Reads every finished run folder under ``--runs`` (``train.json``, ``metrics.csv`
 * ``training/<algo>-seed<k>/``: each run's ``metrics.csv`` and ``train.json`` (small; the
   checkpoints and policies stay in the run folders), so the report can be rebuilt from it.
 
+A run kept under ``--out``'s ``training/`` whose algorithm and seed no folder of ``--runs``
+has (its run folder made in another checkout, its policy not committed) stays in the report:
+its curves from the kept files, its December row from ``december/<algo>-seed<k>/``. So seeds
+trained in different sessions add up instead of the last session's seeds replacing the others.
 Only runs that reached the same number of iterations are compared; a run still going is left
 out and named.
 """
@@ -39,13 +43,17 @@ FINAL_WINDOW = 100
 SMOOTH = 100
 
 
-def read_run(run_dir: Path) -> dict[str, Any] | None:
-    """A finished run's algorithm, seed, metrics and policy file; None if it is not finished."""
+def read_run(run_dir: Path, require_policy: bool = True) -> dict[str, Any] | None:
+    """A finished run's algorithm, seed, metrics and policy file; None if it is not finished.
+
+    ``require_policy=False`` reads a run kept under ``training/`` (its policy None)."""
     info_path, metrics_path = run_dir / "train.json", run_dir / "metrics.csv"
     policy = next(
         (run_dir / f for f in ("policy.pt", "ppo_policies.pt") if (run_dir / f).is_file()), None
     )
-    if not info_path.is_file() or not metrics_path.is_file() or policy is None:
+    if not info_path.is_file() or not metrics_path.is_file():
+        return None
+    if policy is None and require_policy:
         return None
     info = json.loads(info_path.read_text())
     with metrics_path.open(newline="") as fh:
@@ -65,6 +73,15 @@ def read_run(run_dir: Path) -> dict[str, Any] | None:
         "upload_bytes": np.array([int(r["upload_bytes"]) for r in rows]),
         "wall_s": float(sum(float(r["wall_s"]) for r in rows)),
     }
+
+
+def kept_runs(out: Path, runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The finished runs kept under ``out/training/`` that ``runs`` lacks (by algorithm, seed)."""
+    have = {(r["algo"], r["seed"]) for r in runs}
+    kept_dir = out / "training"
+    dirs = sorted(d for d in kept_dir.iterdir() if d.is_dir()) if kept_dir.is_dir() else []
+    kept = [r for r in (read_run(d, require_policy=False) for d in dirs) if r is not None]
+    return [r for r in kept if (r["algo"], r["seed"]) not in have]
 
 
 def running_mean(x: np.ndarray, w: int) -> np.ndarray:
@@ -161,6 +178,11 @@ def december_revenue(
     for r in runs:
         dest = out / f"{r['algo']}-seed{r['seed']}"
         summ_path = dest / "summary.json"
+        if not summ_path.is_file() and r["policy"] is None:
+            raise SystemExit(
+                f"report: {r['dir']} is a kept run without its policy and {dest} has no "
+                f"summary.json: evaluate the run's policy into {dest}, or remove {r['dir']}"
+            )
         if not summ_path.is_file():
             argv = ["--scenario", scenario, "--policy", str(r["policy"]), "--out", str(dest)]
             argv += ["--days", days, "--resume"] + ([] if progress else ["--no-progress"])
@@ -191,6 +213,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     dirs = sorted(d for d in Path(args.runs).iterdir() if d.is_dir())
     runs = [r for r in (read_run(d) for d in dirs) if r is not None]
     skipped = [str(d) for d in dirs if d not in {r["dir"] for r in runs}]
+    out = Path(args.out)
+    runs += kept_runs(out, runs)
     if not runs:
         print(f"no finished run under {args.runs}", file=sys.stderr)
         return 2
@@ -199,11 +223,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if len(n_it) > 1:
         print(f"runs differ in length {sorted(n_it)}: compare equal runs only", file=sys.stderr)
         return 2
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = {algo: algo_summary(rs) for algo, rs in groups.items()}
     for r in runs:
         keep = out / "training" / f"{r['algo']}-seed{r['seed']}"
+        if r["policy"] is None:  # kept already
+            continue
         keep.mkdir(parents=True, exist_ok=True)
         for name in ("metrics.csv", "train.json"):
             shutil.copyfile(r["dir"] / name, keep / name)
