@@ -15,6 +15,7 @@ from small_scenario import OVERRIDES, SCENARIO, SET_ARGS, TRAIN_DAYS
 
 from ev_agents.checkpoint import PolicyFileError, load_policy_set, policy_sha256
 from ev_agents.host import PolicyRefusedError, load_checked_policy
+from ev_agents.network import action_noise, raw_to_env_actions
 from lapg_trainer.config import TrainConfig
 from lapg_trainer.train import Trainer, make_env
 from lapg_trainer.train import main as train_main
@@ -33,6 +34,7 @@ from tsodso_experiments.evaluate import (
 pytestmark = pytest.mark.fast
 
 DAY = "2016-12-03"
+SHIPPED = "policies/la-dppo-ieee33-120ev-guarded-seed1.pt"
 
 
 def _train(
@@ -142,6 +144,9 @@ def test_ppo_policy_set_acts_as_the_trained_learner(tmp_path: Path, provider) ->
     policy_set = load_policy_set(path, ids[::-1], env.core.obs_layout)
     assert policy_set.model.min_std == 0.02  # the std floor travels with the file
     np.testing.assert_allclose(policy_set.act(obs[::-1]), want[::-1], atol=1e-6)
+    mean, std = policy_set.mean_std(obs[::-1])  # what POLICY@sample draws around
+    np.testing.assert_allclose(raw_to_env_actions(mean), want[::-1], atol=1e-6)
+    assert std.shape == mean.shape and np.all(std >= 0.02)
     # An EV host holding EVs 5 and 2 gets their two networks (the host's own check).
     host_policy, sha = load_checked_policy(path.name, run, [ids[5], ids[2]])
     np.testing.assert_allclose(host_policy.act(obs[[5, 2]]), want[[5, 2]], atol=1e-6)
@@ -155,6 +160,30 @@ def test_ppo_policy_set_acts_as_the_trained_learner(tmp_path: Path, provider) ->
         load_policy_set(run / "altered.pt")
 
 
+def test_sampled_actions_are_reproducible_per_seed_and_not_the_mean(
+    tmp_path: Path, provider
+) -> None:
+    """POLICY@sample acts with the policy's Gaussian: the same rows on a rerun, other rows with
+    another seed or at the mean; EV k's noise is its own stream, whatever the fleet's size."""
+    names = [SHIPPED, f"{SHIPPED}@sample", f"{SHIPPED}@sample:1"]
+    assert _evaluate(tmp_path / "a", provider, ",".join(names)) == 0
+    assert _evaluate(tmp_path / "b", provider, names[1]) == 0
+    rows = {r["method"]: r for r in csv.DictReader((tmp_path / "a/evaluation.csv").open())}
+    again = next(csv.DictReader((tmp_path / "b/evaluation.csv").open()))
+    assert list(rows) == names
+    timing = ("decision_ms_p50", "decision_ms_p99")
+    assert {k: v for k, v in again.items() if k not in timing} == {
+        k: v for k, v in rows[names[1]].items() if k not in timing
+    }
+    totals = [float(rows[n]["total_gbp"]) for n in names]
+    assert len(set(totals)) == 3, totals
+    day = dt.date.fromisoformat(DAY).toordinal()
+    eps = action_noise(0, day, 5, 16)
+    np.testing.assert_array_equal(action_noise(0, day, 3, 16), eps[:3])
+    assert not np.array_equal(action_noise(0, day + 1, 5, 16), eps)
+    assert abs(eps.mean()) < 0.2 and abs(eps.std() - 1.0) < 0.2
+
+
 @pytest.mark.parametrize(
     ("policies", "days", "why"),
     [
@@ -162,6 +191,8 @@ def test_ppo_policy_set_acts_as_the_trained_learner(tmp_path: Path, provider) ->
         ("rule:fancy", DAY, "unknown rule"),
         ("rule:uncoordinated", "2016-11-30", "not a test day"),
         ("rule:uncoordinated", "2016-12-40", "not YYYY-MM-DD"),
+        ("rule:uncoordinated@sample", DAY, "is not a policy file"),
+        (f"{SHIPPED}@sample:x", DAY, "@sample:SEED (SEED a non-negative integer)"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(

@@ -272,18 +272,26 @@ class PolicySet:
         norm = self.model.obs_norm
         return normalise(o[:, None, :], m["mean"], m["var"], m["count"], norm.clip, norm.eps)[:, 0]
 
-    @torch.inference_mode()
-    def act(
-        self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None
-    ) -> np.ndarray:
+    def _mean_std(self, obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         o = torch.from_numpy(check_obs(obs, self.obs_dim))
         if o.shape[0] != len(self.agent_ids):
             raise ValueError(
                 f"this policy set acts for {len(self.agent_ids)} EVs, got {o.shape[0]} observations"
             )
-
         mean, std, _ = evaluate_stacked(self.model, self.params, self._normalised(o)[:, None, :])
-        mean, std = mean[:, 0], std[:, 0]
+        return mean[:, 0], std[:, 0]
+
+    @torch.inference_mode()
+    def mean_std(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each EV's own Gaussian: mean and std of u (n, 3), float64."""
+        mean, std = self._mean_std(obs)
+        return mean.double().numpy(), std.double().numpy()
+
+    @torch.inference_mode()
+    def act(
+        self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None
+    ) -> np.ndarray:
+        mean, std = self._mean_std(obs)
         if deterministic:
             u = mean
         else:

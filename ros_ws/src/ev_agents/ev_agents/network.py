@@ -53,6 +53,17 @@ def raw_to_env_actions(raw: np.ndarray) -> np.ndarray:
     return np.clip(out, ACTION_LOW, ACTION_HIGH)
 
 
+def action_noise(seed: int, day_ordinal: int, n_agents: int, n_ticks: int) -> np.ndarray:
+    """The standard normal ε (n_agents, n_ticks, 3) of sampled actions u = mean + std·ε on one
+    day: EV k's own stream, ``SeedSequence([seed, day_ordinal, k])``, so an EV's noise does not
+    depend on the fleet's size or on which process acts for it (common random numbers)."""
+    shape = (n_ticks, len(ACTION_LOW))
+    streams = [np.random.default_rng([seed, day_ordinal, k]) for k in range(n_agents)]
+    if not streams:
+        return np.zeros((0, *shape))
+    return np.stack([g.standard_normal(shape) for g in streams])
+
+
 class RunningNorm(nn.Module):
     """Running mean/variance of observations (buffers, so they are saved in the state_dict)."""
 
@@ -282,6 +293,12 @@ class ActorCritic(nn.Module):
         raw = u.double().numpy()
         value = self.value(o).double().numpy()
         return PolicyStep(raw_to_env_actions(raw), raw, logp.double().numpy(), value)
+
+    @torch.inference_mode()
+    def mean_std(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The Gaussian's mean and std of u (n, 3) for observations (n, obs_dim), float64."""
+        mean, std = self.actor(torch.from_numpy(check_obs(obs, self.obs_dim)))
+        return mean.double().numpy(), std.double().numpy()
 
     @torch.inference_mode()
     def act(

@@ -1,17 +1,22 @@
-"""Deterministic evaluation of policies on whole days: revenue by part, per day and cumulative.
+"""Evaluation of policies on whole days: revenue by part, per day and cumulative.
 
 ``scripts/evaluate --policy A,B,… --days december`` runs every method through the same
 environment the trainer uses (``tsodso_env.env.VectorEnvCore``), acting with the mean action of a
-trained policy (no sampling), and writes ``evaluation.csv`` (one row per method and day),
-``frequency.csv`` (per method, day and period: nadir and RoCoF after the largest infeed loss
-with the EVs' FR as scheduled and as delivered), ``summary.json`` (cumulative per method) and
-``cumulative_revenue.png``.
+trained policy (no sampling; ``POLICY@sample`` samples it, below), and writes ``evaluation.csv``
+(one row per method and day), ``frequency.csv`` (per method, day and period: nadir and RoCoF
+after the largest infeed loss with the EVs' FR as scheduled and as delivered), ``summary.json``
+(cumulative per method) and ``cumulative_revenue.png``.
 
 Methods (``--policy``, comma-separated):
 
 * a ``save_policy`` file (DPPO, LA-DPPO: one shared network);
 * a ``ppo_policies.pt`` of independent PPO (``save_policy_set``: one network per EV, matched
   by EV id);
+* either of those with ``@sample`` or ``@sample:SEED`` (default seed 0): the policy acting as it
+  was trained, u = mean + std·ε drawn from its Gaussian, ε from EV k's own stream of the day
+  (``ev_agents.network.action_noise``: the same on every rerun and for EV k in any fleet size).
+  The mean action of a policy shared by hundreds of EVs can move them all at the same tick;
+  sampling is the training's own way of acting. Offline only: live EV hosts act at the mean.
 * ``rule:uncoordinated`` and ``rule:price_following`` (``ev_agents.rules``); the latter gets the
   day's substation prices as its reference, as in a live EV host;
 * ``oracle``: the perfect-foresight optimum of the day, one convex program over all EVs and the
@@ -54,6 +59,7 @@ from tqdm import tqdm
 
 from dso_node.profiles import days_of_split
 from ev_agents.checkpoint import PolicyFileError, load_any_policy
+from ev_agents.network import action_noise, raw_to_env_actions
 from ev_agents.observation import unknown_features
 from ev_agents.rules import RULE_POLICIES, make_rule_policy
 from lapg_trainer.rollout import ActFn, rollout
@@ -77,6 +83,7 @@ from .compare import typed_row
 ADMM_SCENARIOS = 5
 
 RULE_PREFIX = "rule:"
+SAMPLE_SUFFIX = "@sample"  # POLICY@sample[:SEED]: the policy's sampled actions
 MONTHS = tuple(calendar.month_name[m].lower() for m in range(1, 13))  # --days by month
 #: a delivered nadir counts as below its limit only by more than this (1 mHz, the resolution
 #: frequency is reported at), so solver rounding of a binding limit does not count
@@ -234,9 +241,45 @@ def _plan_admm(
     }
 
 
+def sample_spec(spec: str) -> tuple[str, int | None]:
+    """``'p.pt@sample[:SEED]'`` → ``('p.pt', SEED)`` (seed 0 if none); others → (spec, None)."""
+    head, sep, tail = spec.partition(SAMPLE_SUFFIX)
+    if not sep:
+        return spec, None
+    if tail == "":
+        return head, 0
+    if tail.startswith(":") and tail[1:].isdigit():
+        return head, int(tail[1:])
+    raise EvaluationError(
+        f"--policy {spec!r}: write {head}{SAMPLE_SUFFIX} or {head}{SAMPLE_SUFFIX}:SEED "
+        "(SEED a non-negative integer)"
+    )
+
+
+def _sampled(name: str, policy: Any, seed: int) -> Method:
+    """A policy file acting with sampled actions, ε of each EV and day from ``action_noise``."""
+    state: dict[str, Any] = {}
+
+    def begin_day(core: VectorEnvCore) -> None:
+        state["core"] = core
+        state["eps"] = action_noise(seed, core.day.toordinal(), len(core.agent_ids), core.n_ticks)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        mean, std = policy.mean_std(obs)
+        return raw_to_env_actions(mean + std * state["eps"][:, state["core"].tick])
+
+    return Method(name, act, begin_day, obs_layout=tuple(policy.obs_layout))
+
+
 def load_method(spec: str, core: VectorEnvCore) -> Method:
     """The method of one ``--policy`` entry; one clear error when it cannot be used."""
     spec = spec.strip()
+    file_spec, seed = sample_spec(spec)
+    if seed is not None and not Path(file_spec).is_file():
+        raise EvaluationError(
+            f"--policy {spec!r}: {SAMPLE_SUFFIX} samples a policy file's Gaussian, and "
+            f"{file_spec!r} is not a policy file (rules and baselines act as they are)"
+        )
     if spec == "oracle":
         return _following("oracle", _plan_oracle)
     if spec == "admm-mpc":
@@ -263,7 +306,7 @@ def load_method(spec: str, core: VectorEnvCore) -> Method:
                 f"{[RULE_PREFIX + n for n in sorted(RULE_POLICIES)]}"
             )
         return _rule(name)
-    path = Path(spec)
+    path = Path(file_spec)
     if not path.is_file():
         raise EvaluationError(
             f"--policy {spec!r} is neither a baseline (oracle, admm, admm-mpc, admm-perfect), a "
@@ -280,6 +323,8 @@ def load_method(spec: str, core: VectorEnvCore) -> Method:
             f"{path} observes {unknown}, which the environment cannot build: use a policy of "
             "one of the layouts of ev_agents.observation.OBSERVATIONS"
         )
+    if seed is not None:
+        return _sampled(spec, policy, seed)
     return Method(
         str(path),
         lambda obs: policy.act(obs, deterministic=True),
@@ -485,7 +530,8 @@ def plot_cumulative(rows: Sequence[dict[str, Any]], path: Path) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="scripts/evaluate",
-        description="Evaluate policies deterministically on December test days.",
+        description="Evaluate policies (at their mean action, or POLICY@sample) on December "
+        "test days.",
     )
     p.add_argument(
         "--scenario",
@@ -495,7 +541,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policy",
         required=True,
-        help="comma-separated: policy.pt, ppo_policies.pt, oracle, admm (on the declarations), "
+        help="comma-separated: policy.pt, ppo_policies.pt (either with @sample[:SEED]: its "
+        "sampled actions), oracle, admm (on the declarations), "
         "admm-mpc (admm re-planned hourly), admm-perfect (on the realised day), "
         "rule:uncoordinated, rule:price_following",
     )
