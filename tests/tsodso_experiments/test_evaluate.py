@@ -178,10 +178,16 @@ def test_sampled_actions_are_reproducible_per_seed_and_not_the_mean(
     totals = [float(rows[n]["total_gbp"]) for n in names]
     assert len(set(totals)) == 3, totals
     day = dt.date.fromisoformat(DAY).toordinal()
-    eps = action_noise(0, day, 5, 16)
-    np.testing.assert_array_equal(action_noise(0, day, 3, 16), eps[:3])
-    assert not np.array_equal(action_noise(0, day + 1, 5, 16), eps)
+    eps = action_noise(0, day, range(5), 16)
+    np.testing.assert_array_equal(action_noise(0, day, [4, 1], 16), eps[[4, 1]])
+    assert not np.array_equal(action_noise(0, day + 1, range(5), 16), eps)
     assert abs(eps.mean()) < 0.2 and abs(eps.std() - 1.0) < 0.2
+    # ev.action_seed (the live hosts' sampling) makes a plain file sampled with that seed
+    argv = ["--scenario", str(SCENARIO), *SET_ARGS, "--set", "ev.action_seed=1"]
+    argv += ["--policy", SHIPPED, "--days", DAY, "--out", str(tmp_path / "c"), "--no-progress"]
+    assert main(argv, provider=provider) == 0
+    row = next(csv.DictReader((tmp_path / "c/evaluation.csv").open()))
+    assert row["method"] == names[2] and row["total_gbp"] == rows[names[2]]["total_gbp"]
 
 
 @pytest.mark.parametrize(

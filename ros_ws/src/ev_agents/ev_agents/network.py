@@ -53,15 +53,20 @@ def raw_to_env_actions(raw: np.ndarray) -> np.ndarray:
     return np.clip(out, ACTION_LOW, ACTION_HIGH)
 
 
-def action_noise(seed: int, day_ordinal: int, n_agents: int, n_ticks: int) -> np.ndarray:
-    """The standard normal ε (n_agents, n_ticks, 3) of sampled actions u = mean + std·ε on one
-    day: EV k's own stream, ``SeedSequence([seed, day_ordinal, k])``, so an EV's noise does not
-    depend on the fleet's size or on which process acts for it (common random numbers)."""
+def action_noise(seed: int, day_ordinal: int, agents: Sequence[int], n_ticks: int) -> np.ndarray:
+    """The standard normal ε (len(agents), n_ticks, 3) of sampled actions u = mean + std·ε on
+    one day, for the EVs of fleet indices ``agents``: EV k's own stream,
+    ``SeedSequence([seed, day_ordinal, k])``, so an EV's noise does not depend on the fleet's
+    size or on which process (environment or live host) acts for it (common random numbers)."""
     shape = (n_ticks, len(ACTION_LOW))
-    streams = [np.random.default_rng([seed, day_ordinal, k]) for k in range(n_agents)]
-    if not streams:
-        return np.zeros((0, *shape))
-    return np.stack([g.standard_normal(shape) for g in streams])
+    streams = (np.random.default_rng([seed, day_ordinal, int(k)]) for k in agents)
+    draws = [g.standard_normal(shape) for g in streams]
+    return np.stack(draws) if draws else np.zeros((0, *shape))
+
+
+def sampled_actions(mean: np.ndarray, std: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """Env actions (n, 3) of the Gaussian samples u = mean + std·ε (:func:`action_noise`)."""
+    return raw_to_env_actions(mean + std * eps)
 
 
 class RunningNorm(nn.Module):

@@ -107,6 +107,16 @@ SCHEMA: dict[str, Field] = {
             default="base",
             choices=("paper", "base", "time", "price", "window"),
         ),
+        action_seed=Field(
+            (int, type(None)),
+            "null: live EV hosts act with a policy's mean action; a seed: with its sampled "
+            "actions u = mean + std·ε, EV k's ε its own stream of the day (docs/evaluation.md), "
+            "as scripts/evaluate POLICY@sample:SEED does offline (reports/learning-69bus: the "
+            "mean of a policy shared by 700 EVs can move them all at the same tick). Rules act "
+            "as they are",
+            default=None,
+            min=0,
+        ),
         kappa_gbp_per_kw_h=Field(
             float,
             "penalty κ per kW of scheduled FR not delivered, per hour (eq. reward dso)",

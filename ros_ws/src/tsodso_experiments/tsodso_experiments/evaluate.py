@@ -16,7 +16,9 @@ Methods (``--policy``, comma-separated):
   was trained, u = mean + std·ε drawn from its Gaussian, ε from EV k's own stream of the day
   (``ev_agents.network.action_noise``: the same on every rerun and for EV k in any fleet size).
   The mean action of a policy shared by hundreds of EVs can move them all at the same tick;
-  sampling is the training's own way of acting. Offline only: live EV hosts act at the mean.
+  sampling is the training's own way of acting. Live EV hosts act so with ``ev.action_seed``;
+  with that key set, a policy file without the suffix is evaluated as ``@sample:<the seed>``,
+  as those hosts act (and named so).
 * ``rule:uncoordinated`` and ``rule:price_following`` (``ev_agents.rules``); the latter gets the
   day's substation prices as its reference, as in a live EV host;
 * ``oracle``: the perfect-foresight optimum of the day, one convex program over all EVs and the
@@ -59,7 +61,7 @@ from tqdm import tqdm
 
 from dso_node.profiles import days_of_split
 from ev_agents.checkpoint import PolicyFileError, load_any_policy
-from ev_agents.network import action_noise, raw_to_env_actions
+from ev_agents.network import action_noise, sampled_actions
 from ev_agents.observation import unknown_features
 from ev_agents.rules import RULE_POLICIES, make_rule_policy
 from lapg_trainer.rollout import ActFn, rollout
@@ -262,11 +264,12 @@ def _sampled(name: str, policy: Any, seed: int) -> Method:
 
     def begin_day(core: VectorEnvCore) -> None:
         state["core"] = core
-        state["eps"] = action_noise(seed, core.day.toordinal(), len(core.agent_ids), core.n_ticks)
+        agents = range(len(core.agent_ids))
+        state["eps"] = action_noise(seed, core.day.toordinal(), agents, core.n_ticks)
 
     def act(obs: np.ndarray) -> np.ndarray:
         mean, std = policy.mean_std(obs)
-        return raw_to_env_actions(mean + std * state["eps"][:, state["core"].tick])
+        return sampled_actions(mean, std, state["eps"][:, state["core"].tick])
 
     return Method(name, act, begin_day, obs_layout=tuple(policy.obs_layout))
 
@@ -323,6 +326,9 @@ def load_method(spec: str, core: VectorEnvCore) -> Method:
             f"{path} observes {unknown}, which the environment cannot build: use a policy of "
             "one of the layouts of ev_agents.observation.OBSERVATIONS"
         )
+    scenario_seed = (core.scenario.get("ev") or {}).get("action_seed")
+    if seed is None and scenario_seed is not None:  # as the live hosts of this scenario act
+        seed, spec = int(scenario_seed), f"{file_spec}{SAMPLE_SUFFIX}:{int(scenario_seed)}"
     if seed is not None:
         return _sampled(spec, policy, seed)
     return Method(
