@@ -167,14 +167,8 @@ def test_sampled_actions_are_reproducible_per_seed_and_not_the_mean(
     another seed or at the mean; EV k's noise is its own stream, whatever the fleet's size."""
     names = [SHIPPED, f"{SHIPPED}@sample", f"{SHIPPED}@sample:1"]
     assert _evaluate(tmp_path / "a", provider, ",".join(names)) == 0
-    assert _evaluate(tmp_path / "b", provider, names[1]) == 0
     rows = {r["method"]: r for r in csv.DictReader((tmp_path / "a/evaluation.csv").open())}
-    again = next(csv.DictReader((tmp_path / "b/evaluation.csv").open()))
     assert list(rows) == names
-    timing = ("decision_ms_p50", "decision_ms_p99")
-    assert {k: v for k, v in again.items() if k not in timing} == {
-        k: v for k, v in rows[names[1]].items() if k not in timing
-    }
     totals = [float(rows[n]["total_gbp"]) for n in names]
     assert len(set(totals)) == 3, totals
     day = dt.date.fromisoformat(DAY).toordinal()
@@ -182,12 +176,16 @@ def test_sampled_actions_are_reproducible_per_seed_and_not_the_mean(
     np.testing.assert_array_equal(action_noise(0, day, [4, 1], 16), eps[[4, 1]])
     assert not np.array_equal(action_noise(0, day + 1, range(5), 16), eps)
     assert abs(eps.mean()) < 0.2 and abs(eps.std() - 1.0) < 0.2
-    # ev.action_seed (the live hosts' sampling) makes a plain file sampled with that seed
+    # A rerun gives the same row; ev.action_seed (the live hosts' sampling) makes a plain file
+    # sampled with that seed, named so
     argv = ["--scenario", str(SCENARIO), *SET_ARGS, "--set", "ev.action_seed=1"]
-    argv += ["--policy", SHIPPED, "--days", DAY, "--out", str(tmp_path / "c"), "--no-progress"]
+    argv += ["--policy", SHIPPED, "--days", DAY, "--out", str(tmp_path / "b"), "--no-progress"]
     assert main(argv, provider=provider) == 0
-    row = next(csv.DictReader((tmp_path / "c/evaluation.csv").open()))
-    assert row["method"] == names[2] and row["total_gbp"] == rows[names[2]]["total_gbp"]
+    again = next(csv.DictReader((tmp_path / "b/evaluation.csv").open()))
+    timing = ("decision_ms_p50", "decision_ms_p99")
+    assert {k: v for k, v in again.items() if k not in timing} == {
+        k: v for k, v in rows[names[2]].items() if k not in timing
+    }
 
 
 @pytest.mark.parametrize(
