@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from small_scenario import OVERRIDES, SCENARIO
 
-from tsodso_baselines.day_problem import EvBlock, EvDay, solve, supported_variable
+from tsodso_baselines.day_problem import EvDay, solve, supported_variable
 from tsodso_baselines.oracle import CentralisedProgram, centralised_program, ev_day_of, grid_day_of
 from tsodso_core.scenario import load_scenario
 from tsodso_env.env import TsoDsoEvEnv
@@ -65,7 +65,10 @@ def test_the_supported_program_has_the_dense_programs_optimum(day, variant) -> N
     day_s = _solved(ev, grid, supported=True)
     block, prob = day_s.ev_block, day_s.problem
     supported_welfare = -float(prob.value)
-    dense = EvBlock(ev, supported=False)  # the reference's constraints, to test the point in
+    dense_day = _solved(ev, grid, supported=False)  # read before its variables are reassigned
+    dense_welfare = -float(dense_day.problem.value)
+    dense_vars = sum(v.size for v in dense_day.problem.variables())
+    dense = dense_day.ev_block
     # the supported optimum is a point of the dense program (no bound was lost) ...
     for name in ("pc", "pd", "q", "r", "e", "stranded"):
         if getattr(dense, name) is not None:
@@ -74,11 +77,9 @@ def test_the_supported_program_has_the_dense_programs_optimum(day, variant) -> N
     assert worst < 1e-6, f"the supported optimum violates the dense program by {worst}"
     # ... and no better than its optimum, to the solver's tolerance (the dense solve is the
     # less accurate one: it ends "inaccurate" on some days, 2e-6 of the welfare off)
-    dense_prob = _solved(ev, grid, supported=False).problem
-    assert supported_welfare == pytest.approx(-float(dense_prob.value), rel=1e-5)
+    assert supported_welfare == pytest.approx(dense_welfare, rel=1e-5)
     n_vars = sum(v.size for v in prob.variables())
     away = int((~ev.plan.connected[: ev.n_ticks]).sum())
-    dense_vars = sum(v.size for v in dense_prob.variables())
     assert n_vars <= dense_vars - 4 * away, "P^c, P^d, Q, R exist only where an EV is plugged in"
     s = block.schedule()
     off = ~ev.plan.connected[: ev.n_ticks]
