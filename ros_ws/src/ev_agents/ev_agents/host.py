@@ -22,7 +22,7 @@ import numpy as np
 from dso_node.day import DsoDay, substation_prices
 from ev_agents.checkpoint import PolicyFileError, load_any_policy, policy_sha256
 from ev_agents.dispatch import TARGET_TOL_KWH, Dispatch, FleetDay, RewardBreakdown, reward
-from ev_agents.network import action_noise, sampled_actions
+from ev_agents.network import DayNoise
 from ev_agents.observation import OBS_LAYOUT, OBSERVATIONS, observe, unknown_features
 from ev_agents.rules import make_rule_policy
 from tsodso_core.clock import TICK_H, tick_time
@@ -200,7 +200,7 @@ class EvHost:
         self._lmp_p = self._lmp_q = np.zeros(len(self.idx))
         self._lmp_t: np.ndarray | None = None  # the day-ahead λ^T per tick (start)
         self.pending: Dispatch | None = None
-        self._noise: np.ndarray | None = None  # ε (n, n_ticks, 3) of ev.action_seed, once
+        self._noise: DayNoise | None = None  # the day's ε of ev.action_seed, drawn once
 
     @property
     def n(self) -> int:
@@ -270,9 +270,8 @@ class EvHost:
         seed = self.scenario["ev"].get("action_seed")
         if seed is not None and hasattr(policy, "mean_std"):
             if self._noise is None:
-                self._noise = action_noise(int(seed), self.day.toordinal(), self.idx, self.n_ticks)
-            mean, std = policy.mean_std(obs)
-            actions = sampled_actions(mean, std, self._noise[:, self.tick])
+                self._noise = DayNoise(int(seed), self.day.toordinal(), self.idx, self.n_ticks)
+            actions = self._noise.actions(policy, obs, self.tick)
         else:
             actions = policy.act(obs, deterministic=True, generator=generator)
         self.pending = self.fleet_day.dispatch(actions, self.schedule.fr_scheduled_kw[self.tick])

@@ -69,6 +69,20 @@ def sampled_actions(mean: np.ndarray, std: np.ndarray, eps: np.ndarray) -> np.nd
     return raw_to_env_actions(mean + std * eps)
 
 
+class DayNoise:
+    """One day's ε of the EVs of fleet indices ``agents`` (:func:`action_noise`), and the
+    sampled actions of any policy with ``mean_std`` at a tick: what the environment's
+    ``POLICY@sample`` and a live host's ``ev.action_seed`` both act with."""
+
+    def __init__(self, seed: int, day_ordinal: int, agents: Sequence[int], n_ticks: int) -> None:
+        self.eps = action_noise(seed, day_ordinal, agents, n_ticks)
+
+    def actions(self, policy: Any, obs: np.ndarray, tick: int) -> np.ndarray:
+        """Env actions (n, 3) of ``policy`` (one with ``mean_std``) for ``obs`` at ``tick``."""
+        mean, std = policy.mean_std(obs)
+        return sampled_actions(mean, std, self.eps[:, tick])
+
+
 class RunningNorm(nn.Module):
     """Running mean/variance of observations (buffers, so they are saved in the state_dict)."""
 

@@ -61,7 +61,7 @@ from tqdm import tqdm
 
 from dso_node.profiles import days_of_split
 from ev_agents.checkpoint import PolicyFileError, load_any_policy
-from ev_agents.network import action_noise, sampled_actions
+from ev_agents.network import DayNoise
 from ev_agents.observation import unknown_features
 from ev_agents.rules import RULE_POLICIES, make_rule_policy
 from lapg_trainer.rollout import ActFn, rollout
@@ -265,11 +265,10 @@ def _sampled(name: str, policy: Any, seed: int) -> Method:
     def begin_day(core: VectorEnvCore) -> None:
         state["core"] = core
         agents = range(len(core.agent_ids))
-        state["eps"] = action_noise(seed, core.day.toordinal(), agents, core.n_ticks)
+        state["noise"] = DayNoise(seed, core.day.toordinal(), agents, core.n_ticks)
 
     def act(obs: np.ndarray) -> np.ndarray:
-        mean, std = policy.mean_std(obs)
-        return sampled_actions(mean, std, state["eps"][:, state["core"].tick])
+        return state["noise"].actions(policy, obs, state["core"].tick)
 
     return Method(name, act, begin_day, obs_layout=tuple(policy.obs_layout))
 
