@@ -11,17 +11,22 @@
 # These runs train at the fixed actor rate (train_runs.sh's pin). KL=0.01 trains with the
 # KL-guarded rate of today's defaults instead (train.target_kl=0.01), into
 # runs/learning-obs-kl0.01/ and reports/learning-obs/kl0.01/; SEEDS (default "0 1 2") trains and
-# evaluates only these seeds.
+# evaluates only these seeds. FORECAST=perfect trains and evaluates (November and December) every
+# run under ev.forecast=perfect (each EV's session known: §2's 99 % target), into
+# runs/learning-obs-<...>-perfect/ and reports/learning-obs/<...>/perfect/.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
 ITER=${1:-800}
 layouts=("${@:2}")
 [ ${#layouts[@]} -eq 0 ] && layouts=(paper base time price window)
-OUT=reports/learning-obs${KL:+/kl$KL}
-RUNS=runs/learning-obs${KL:+-kl$KL}
+OUT=reports/learning-obs${KL:+/kl$KL}${FORECAST:+/$FORECAST}
+RUNS=runs/learning-obs${KL:+-kl$KL}${FORECAST:+-$FORECAST}
 SETS=("ev.observation=LAYOUT")
 [ -n "${KL:-}" ] && SETS+=("train.target_kl=$KL")
+[ -n "${FORECAST:-}" ] && SETS+=("ev.forecast=$FORECAST")
+EVAL=()
+[ -n "${FORECAST:-}" ] && EVAL=(--set "ev.forecast=$FORECAST")
 for lay in "${layouts[@]}"; do
   ALGOS=la-dppo reports/learning/train_runs.sh "$ITER" "$RUNS/$lay" "$OUT/$lay" \
     "${SETS[@]/LAYOUT/$lay}"
@@ -32,7 +37,7 @@ source scripts/env.sh
 for lay in "${layouts[@]}"; do
   for seed in ${SEEDS:-0 1 2}; do
     ./scripts/evaluate --policy "$OUT/$lay/policies/la-dppo-seed$seed.pt" --split train \
-      --days november --out "$OUT/november/$lay-seed$seed" --resume --no-progress
+      --days november --out "$OUT/november/$lay-seed$seed" --resume --no-progress "${EVAL[@]}"
   done
 done
 python -m tsodso_experiments.compare --learning "$OUT/november" --out "$OUT/november"

@@ -386,15 +386,17 @@ def test_sampled_hosts_with_the_fleet_split_act_as_the_environment_sampled(
     scenario: dict, provider: DayAheadProvider
 ) -> None:
     """``ev.action_seed``: two live hosts with every other EV act with the policy's sampled
-    actions, each EV's ε its own stream (``action_noise`` by fleet index), so together they
-    dispatch what the environment dispatches sampling the whole fleet at once, not the mean."""
+    actions, each EV's ε its own stream (``action_noise`` by fleet index, times
+    ``ev.action_noise_scale``), so together they dispatch what the environment dispatches
+    sampling the whole fleet at once, not the mean."""
     from ev_agents.host import EvHost, HostSchedule
     from ev_agents.network import ActorCritic, action_noise, sampled_actions
 
     env = make_env(scenario, provider)
     core = env.core
     obs, _ = core.reset_arrays(day=DAYS[0])
-    live = {**scenario, "day": DAYS[0], "ev": {**scenario["ev"], "n_ev": N_EV, "action_seed": 3}}
+    ev = {**scenario["ev"], "n_ev": N_EV, "action_seed": 3, "action_noise_scale": 0.5}
+    live = {**scenario, "day": DAYS[0], "ev": ev}
     ids = list(core.agent_ids)
     hosts = [EvHost(live, [], f"host_{k}", ev_ids=ids[k::2]) for k in (0, 1)]
     cols = [np.array([ids.index(a) for a in h.ev_ids]) for h in hosts]
@@ -403,7 +405,7 @@ def test_sampled_hosts_with_the_fleet_split_act_as_the_environment_sampled(
         h.set_schedule(HostSchedule(sched.fr_price_gbp_per_kw_h, sched.fr_scheduled_kw[:, c]))
         h.start(sched.substation_price_gbp_per_kwh)
     policy = ActorCritic(seed=11)
-    eps = action_noise(3, DAYS[0].toordinal(), range(N_EV), N_TICKS)
+    eps = 0.5 * action_noise(3, DAYS[0].toordinal(), range(N_EV), N_TICKS)
     apart = 0.0
     for t in range(N_TICKS):
         p_host = [h.act(policy).p_kw for h in hosts]

@@ -188,6 +188,28 @@ def test_sampled_actions_are_reproducible_per_seed_and_not_the_mean(
     }
 
 
+def test_a_noise_scale_goes_from_the_mean_to_the_trained_gaussian(
+    tmp_path: Path, provider
+) -> None:
+    """@sample:SEED:SCALE multiplies the std: SCALE 0 acts at the mean (the same row), SCALE 1
+    is @sample:SEED, 0.5 neither; ev.action_noise_scale does the same for a row without SCALE,
+    and names it with its scale."""
+    scaled = [f"{SHIPPED}@sample:1:{x}" for x in ("0", "0.5", "1")]
+    names = [SHIPPED, f"{SHIPPED}@sample:1", *scaled]
+    assert _evaluate(tmp_path / "a", provider, ",".join(names)) == 0
+    rows = {r["method"]: r for r in csv.DictReader((tmp_path / "a/evaluation.csv").open())}
+    total = {n: float(rows[n]["total_gbp"]) for n in names}
+    assert total[scaled[0]] == pytest.approx(total[SHIPPED], abs=1e-6)
+    assert total[scaled[2]] == total[names[1]]
+    assert len({round(total[n], 6) for n in (SHIPPED, scaled[1], scaled[2])}) == 3, total
+    argv = ["--scenario", str(SCENARIO), *SET_ARGS, "--set", "ev.action_noise_scale=0.5"]
+    argv += ["--policy", f"{SHIPPED}@sample:1", "--days", DAY, "--out", str(tmp_path / "b")]
+    assert main([*argv, "--no-progress"], provider=provider) == 0
+    again = next(csv.DictReader((tmp_path / "b/evaluation.csv").open()))
+    assert again["method"] == scaled[1]
+    assert float(again["total_gbp"]) == total[scaled[1]]
+
+
 @pytest.mark.parametrize(
     ("policies", "days", "why"),
     [
@@ -196,7 +218,9 @@ def test_sampled_actions_are_reproducible_per_seed_and_not_the_mean(
         ("rule:uncoordinated", "2016-11-30", "not a test day"),
         ("rule:uncoordinated", "2016-12-40", "not YYYY-MM-DD"),
         ("rule:uncoordinated@sample", DAY, "is not a policy file"),
-        (f"{SHIPPED}@sample:x", DAY, "@sample:SEED (SEED a non-negative integer)"),
+        (f"{SHIPPED}@sample:x", DAY, "@sample:SEED:SCALE (SEED a non-negative integer"),
+        (f"{SHIPPED}@sample:0:-1", DAY, "SCALE a number ≥ 0"),
+        (f"{SHIPPED}@sample:0:1:2", DAY, "SCALE a number ≥ 0"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(

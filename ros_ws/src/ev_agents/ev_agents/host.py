@@ -265,12 +265,16 @@ class EvHost:
         """Map the live policy's actions for the current tick; kept until :meth:`settle`.
 
         With ``ev.action_seed`` a learned policy's sampled actions (each EV's ε its own stream
-        of the day, :func:`ev_agents.network.action_noise`, as offline); else its mean."""
+        of the day, :func:`ev_agents.network.action_noise`, as offline; its std times
+        ``ev.action_noise_scale``); else its mean."""
         obs = self.observations(policy.obs_layout)
         seed = self.scenario["ev"].get("action_seed")
         if seed is not None and hasattr(policy, "mean_std"):
             if self._noise is None:
-                self._noise = DayNoise(int(seed), self.day.toordinal(), self.idx, self.n_ticks)
+                scale = float(self.scenario["ev"].get("action_noise_scale", 1.0))
+                self._noise = DayNoise(
+                    int(seed), self.day.toordinal(), self.idx, self.n_ticks, scale
+                )
             actions = self._noise.actions(policy, obs, self.tick)
         else:
             actions = policy.act(obs, deterministic=True, generator=generator)

@@ -72,10 +72,25 @@ def sampled_actions(mean: np.ndarray, std: np.ndarray, eps: np.ndarray) -> np.nd
 class DayNoise:
     """One day's ε of the EVs of fleet indices ``agents`` (:func:`action_noise`), and the
     sampled actions of any policy with ``mean_std`` at a tick: what the environment's
-    ``POLICY@sample`` and a live host's ``ev.action_seed`` both act with."""
+    ``POLICY@sample`` and a live host's ``ev.action_seed`` both act with.
 
-    def __init__(self, seed: int, day_ordinal: int, agents: Sequence[int], n_ticks: int) -> None:
+    ``scale`` multiplies the policy's std (u = mean + scale·std·ε; ``ev.action_noise_scale``):
+    1 samples the trained Gaussian, 0 acts at its mean, in between dithers the shared mean
+    with less noise than training used."""
+
+    def __init__(
+        self,
+        seed: int,
+        day_ordinal: int,
+        agents: Sequence[int],
+        n_ticks: int,
+        scale: float = 1.0,
+    ) -> None:
+        if not scale >= 0.0:
+            raise ValueError(f"noise scale {scale!r} must be ≥ 0 (1: the trained Gaussian)")
         self.eps = action_noise(seed, day_ordinal, agents, n_ticks)
+        if scale != 1.0:
+            self.eps = self.eps * scale
 
     def actions(self, policy: Any, obs: np.ndarray, tick: int) -> np.ndarray:
         """Env actions (n, 3) of ``policy`` (one with ``mean_std``) for ``obs`` at ``tick``."""

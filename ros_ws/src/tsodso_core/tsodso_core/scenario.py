@@ -117,6 +117,14 @@ SCHEMA: dict[str, Field] = {
             default=None,
             min=0,
         ),
+        action_noise_scale=Field(
+            float,
+            "with ev.action_seed: the sampled actions' std as a multiple of the policy's, "
+            "u = mean + scale·std·ε (1: the Gaussian the policy was trained with; 0: its mean "
+            "again; scripts/evaluate POLICY@sample:SEED:SCALE offline)",
+            default=1.0,
+            min=0.0,
+        ),
         kappa_gbp_per_kw_h=Field(
             float,
             "penalty κ per kW of scheduled FR not delivered, per hour (eq. reward dso)",

@@ -12,9 +12,10 @@ Methods (``--policy``, comma-separated):
 * a ``save_policy`` file (DPPO, LA-DPPO: one shared network);
 * a ``ppo_policies.pt`` of independent PPO (``save_policy_set``: one network per EV, matched
   by EV id);
-* either of those with ``@sample`` or ``@sample:SEED`` (default seed 0): the policy acting as it
-  was trained, u = mean + std·ε drawn from its Gaussian, ε from EV k's own stream of the day
-  (``ev_agents.network.action_noise``: the same on every rerun and for EV k in any fleet size).
+* either of those with ``@sample``, ``@sample:SEED`` (default seed 0) or ``@sample:SEED:SCALE``:
+  the policy acting as it was trained, u = mean + std·ε drawn from its Gaussian, ε from EV k's
+  own stream of the day (``ev_agents.network.action_noise``: the same on every rerun and for EV
+  k in any fleet size); SCALE (default ``ev.action_noise_scale``, 1) multiplies the std.
   The mean action of a policy shared by hundreds of EVs can move them all at the same tick;
   sampling is the training's own way of acting. Live EV hosts act so with ``ev.action_seed``;
   with that key set, a policy file without the suffix is evaluated as ``@sample:<the seed>``,
@@ -85,7 +86,7 @@ from .compare import typed_row
 ADMM_SCENARIOS = 5
 
 RULE_PREFIX = "rule:"
-SAMPLE_SUFFIX = "@sample"  # POLICY@sample[:SEED]: the policy's sampled actions
+SAMPLE_SUFFIX = "@sample"  # POLICY@sample[:SEED[:SCALE]]: the policy's sampled actions
 MONTHS = tuple(calendar.month_name[m].lower() for m in range(1, 13))  # --days by month
 #: a delivered nadir counts as below its limit only by more than this (1 mHz, the resolution
 #: frequency is reported at), so solver rounding of a binding limit does not count
@@ -243,29 +244,40 @@ def _plan_admm(
     }
 
 
-def sample_spec(spec: str) -> tuple[str, int | None]:
-    """``'p.pt@sample[:SEED]'`` → ``('p.pt', SEED)`` (seed 0 if none); others → (spec, None)."""
+def sample_spec(spec: str) -> tuple[str, int | None, float | None]:
+    """``'p.pt@sample[:SEED[:SCALE]]'`` → ``('p.pt', SEED, SCALE)`` (seed 0 if none, scale
+    None if none: the scenario's ``ev.action_noise_scale``); others → (spec, None, None)."""
     head, sep, tail = spec.partition(SAMPLE_SUFFIX)
     if not sep:
-        return spec, None
+        return spec, None, None
     if tail == "":
-        return head, 0
-    if tail.startswith(":") and tail[1:].isdigit():
-        return head, int(tail[1:])
+        return head, 0, None
+    parts = tail[1:].split(":") if tail.startswith(":") else []
+    if 1 <= len(parts) <= 2 and parts[0].isdigit():
+        if len(parts) == 1:
+            return head, int(parts[0]), None
+        try:
+            scale = float(parts[1])
+        except ValueError:
+            scale = -1.0
+        if scale >= 0.0:
+            return head, int(parts[0]), scale
     raise EvaluationError(
-        f"--policy {spec!r}: write {head}{SAMPLE_SUFFIX} or {head}{SAMPLE_SUFFIX}:SEED "
-        "(SEED a non-negative integer)"
+        f"--policy {spec!r}: write {head}{SAMPLE_SUFFIX}, {head}{SAMPLE_SUFFIX}:SEED or "
+        f"{head}{SAMPLE_SUFFIX}:SEED:SCALE (SEED a non-negative integer, SCALE a number ≥ 0: "
+        "the std's multiple)"
     )
 
 
-def _sampled(name: str, policy: Any, seed: int) -> Method:
-    """A policy file acting with sampled actions, ε of each EV and day from ``action_noise``."""
+def _sampled(name: str, policy: Any, seed: int, scale: float) -> Method:
+    """A policy file acting with sampled actions, ε of each EV and day from ``action_noise``,
+    the std times ``scale``."""
     state: dict[str, Any] = {}
 
     def begin_day(core: VectorEnvCore) -> None:
         state["core"] = core
         agents = range(len(core.agent_ids))
-        state["noise"] = DayNoise(seed, core.day.toordinal(), agents, core.n_ticks)
+        state["noise"] = DayNoise(seed, core.day.toordinal(), agents, core.n_ticks, scale)
 
     def act(obs: np.ndarray) -> np.ndarray:
         return state["noise"].actions(policy, obs, state["core"].tick)
@@ -276,7 +288,7 @@ def _sampled(name: str, policy: Any, seed: int) -> Method:
 def load_method(spec: str, core: VectorEnvCore) -> Method:
     """The method of one ``--policy`` entry; one clear error when it cannot be used."""
     spec = spec.strip()
-    file_spec, seed = sample_spec(spec)
+    file_spec, seed, scale = sample_spec(spec)
     if seed is not None and not Path(file_spec).is_file():
         raise EvaluationError(
             f"--policy {spec!r}: {SAMPLE_SUFFIX} samples a policy file's Gaussian, and "
@@ -325,11 +337,16 @@ def load_method(spec: str, core: VectorEnvCore) -> Method:
             f"{path} observes {unknown}, which the environment cannot build: use a policy of "
             "one of the layouts of ev_agents.observation.OBSERVATIONS"
         )
-    scenario_seed = (core.scenario.get("ev") or {}).get("action_seed")
+    ev = core.scenario.get("ev") or {}
+    scenario_seed = ev.get("action_seed")
     if seed is None and scenario_seed is not None:  # as the live hosts of this scenario act
         seed, spec = int(scenario_seed), f"{file_spec}{SAMPLE_SUFFIX}:{int(scenario_seed)}"
     if seed is not None:
-        return _sampled(spec, policy, seed)
+        if scale is None:  # the scenario's scale, named when it is not the trained Gaussian
+            scale = float(ev.get("action_noise_scale", 1.0))
+            if scale != 1.0:
+                spec = f"{file_spec}{SAMPLE_SUFFIX}:{seed}:{scale:g}"
+        return _sampled(spec, policy, seed, scale)
     return Method(
         str(path),
         lambda obs: policy.act(obs, deterministic=True),
@@ -546,8 +563,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policy",
         required=True,
-        help="comma-separated: policy.pt, ppo_policies.pt (either with @sample[:SEED]: its "
-        "sampled actions), oracle, admm (on the declarations), "
+        help="comma-separated: policy.pt, ppo_policies.pt (either with @sample[:SEED[:SCALE]]: its "
+        "sampled actions, the std times SCALE), oracle, admm (on the declarations), "
         "admm-mpc (admm re-planned hourly), admm-perfect (on the realised day), "
         "rule:uncoordinated, rule:price_following",
     )
