@@ -188,9 +188,7 @@ def test_sampled_actions_are_reproducible_per_seed_and_not_the_mean(
     }
 
 
-def test_a_noise_scale_goes_from_the_mean_to_the_trained_gaussian(
-    tmp_path: Path, provider
-) -> None:
+def test_a_noise_scale_goes_from_the_mean_to_the_trained_gaussian(tmp_path: Path, provider) -> None:
     """@sample:SEED:SCALE multiplies the std: SCALE 0 acts at the mean (the same row), SCALE 1
     is @sample:SEED, 0.5 neither; ev.action_noise_scale does the same for a row without SCALE,
     and names it with its scale."""
