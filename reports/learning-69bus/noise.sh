@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# Issue 21 §4: how much noise breaks the 700-EV swing. The fine-tuned policy (sampled.sh's
+# November choice) acts with u = mean + SCALE·std·ε (scripts/evaluate POLICY@sample:0:SCALE;
+# 0 is its mean, 1 the Gaussian it was trained with) for SCALES on the 30 November training
+# days at 500 and 700 EVs; the scale with the highest November total over both sizes is chosen,
+# and evaluated over December at 500, 600 and 700 EVs against the oracle's month.
+#   reports/learning-69bus/noise.sh [STEP ...]   (steps: warm november december; default all)
+# warm: November's TSO schedules at 500 EVs (those at 700 are sampled.sh's);
+# november: noise/november-<n>ev/ and the choice in noise/november.json;
+# december: noise/december-<n>ev/ and its compare/ beside december-seed0-<n>ev/ (oracle/ there).
+# SCALES (default "0 0.25 0.5 0.75 1"). Resumable (--resume).
+set -euo pipefail
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+cd "$ROOT"
+steps=("$@")
+[ ${#steps[@]} -eq 0 ] && steps=(warm november december)
+SCENARIO=config/scenarios/ieee69_train.yaml
+TEST=config/scenarios/ieee69_test_day.yaml
+TUNED=reports/learning-69bus/finetune-lr1e-4/policies/la-dppo-seed0.pt
+OUT=reports/learning-69bus/noise
+REF=reports/learning-69bus/december-seed0  # + -<n>ev: the December months and oracle/
+read -r -a scales <<< "${SCALES:-0 0.25 0.5 0.75 1}"
+./scripts/bootstrap >&2
+# shellcheck disable=SC1091
+source scripts/env.sh
+mkdir -p "$OUT"
+NOV=$(python3 -c "
+import datetime as d
+print(','.join(str(d.date(2016, 11, 1) + d.timedelta(i)) for i in range(30)))")
+specs=$(printf "$TUNED@sample:0:%s," "${scales[@]}")
+for step in "${steps[@]}"; do
+  case "$step" in
+    warm)
+      python -m tsodso_env.warm --scenario "$SCENARIO" --split train --days "$NOV" \
+        --set ev.n_ev=500 --jobs "${PARALLEL:-1}" --no-progress ;;
+    november)
+      for n in 500 700; do
+        ./scripts/evaluate --scenario "$SCENARIO" --split train --days november \
+          --set "ev.n_ev=$n" --policy "${specs%,}" --out "$OUT/november-${n}ev" --resume \
+          --no-progress
+      done
+      python3 - "$OUT" <<'EOF'
+import json
+import sys
+
+out = sys.argv[1]
+rows = {}
+for n in (500, 700):
+    for m, v in json.load(open(f"{out}/november-{n}ev/summary.json"))["methods"].items():
+        rows.setdefault(m, {})[f"{n}ev"] = v["cumulative_total_gbp"]
+for m in rows:
+    rows[m]["both"] = sum(rows[m].values())
+best = max(rows, key=lambda m: rows[m]["both"])
+json.dump({"rule": "highest November total over 500 and 700 EVs", "choice": best,
+           "november_total_gbp": rows}, open(f"{out}/november.json", "w"), indent=2)
+print(f"noise.sh: November's choice: {best}", file=sys.stderr)
+EOF
+      ;;
+    december)
+      best=$(python3 -c "import json; print(json.load(open('$OUT/november.json'))['choice'])")
+      for n in 500 600 700; do
+        ./scripts/evaluate --scenario "$TEST" --set "ev.n_ev=$n" --policy "$best" \
+          --days december --out "$OUT/december-${n}ev" --resume --no-progress
+        python -m tsodso_experiments.compare --evaluations "$OUT/december-${n}ev" "$REF-${n}ev" \
+          "$REF-${n}ev/oracle" --out "$OUT/december-${n}ev/compare" > /dev/null
+      done ;;
+    *) echo "noise.sh: unknown step '$step' (warm november december)" >&2; exit 2 ;;
+  esac
+done
