@@ -1,9 +1,10 @@
 """One day tick by tick, a policy at its mean and sampled (issue 21 §4: why the mean fails).
 
     .venv/bin/python reports/learning-69bus/ticks.py POLICY --day 2016-12-11 [--n-ev 700] \
-        --out reports/learning-69bus/sampled/ticks-2016-12-11.csv
+        [--scale 0.75 ...] --out reports/learning-69bus/sampled/ticks-2016-12-11.csv
 
-For each way of acting (``POLICY`` and ``POLICY@sample``, as ``scripts/evaluate`` acts) and
+For each way of acting (``POLICY`` and ``POLICY@sample``, or ``POLICY@sample:0:SCALE`` for each
+``--scale``, as ``scripts/evaluate`` acts) and
 tick: the mean a_p of the EVs plugged in, the EVs' P summed (kW per vehicle), the reward of the
 tick summed over EVs (GBP) and the highest P-LMP the DSO settled at an EV's bus (GBP/kWh), on
 the 69-bus test scenario. Prints each method's day total.
@@ -53,12 +54,14 @@ def main() -> None:
     p.add_argument("--day", required=True)
     p.add_argument("--n-ev", type=int, default=700)
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--scale", type=float, action="append", help="noise scales (default: 1)")
     args = p.parse_args()
     day = dt.date.fromisoformat(args.day)
     scenario = load_scenario(SCENARIO, {"ev.n_ev": args.n_ev})
     core = TsoDsoEvEnv(scenario, split="test", days=[day]).core
     rows = []
-    for spec in (args.policy, f"{args.policy}@sample"):
+    sampled = [f"{args.policy}@sample:0:{x:g}" for x in args.scale or []]
+    for spec in (args.policy, *(sampled or [f"{args.policy}@sample"])):
         mine = day_ticks(core, load_method(spec, core), day)
         print(f"{spec}: {sum(r['reward_gbp'] for r in mine):,.1f} GBP on {day}")
         rows += mine
