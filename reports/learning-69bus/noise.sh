@@ -15,10 +15,8 @@ cd "$ROOT"
 steps=("$@")
 [ ${#steps[@]} -eq 0 ] && steps=(warm november december)
 SCENARIO=config/scenarios/ieee69_train.yaml
-TEST=config/scenarios/ieee69_test_day.yaml
 TUNED=reports/learning-69bus/finetune-lr1e-4/policies/la-dppo-seed0.pt
 OUT=reports/learning-69bus/noise
-REF=reports/learning-69bus/december-seed0  # + -<n>ev: the December months and oracle/
 read -r -a scales <<< "${SCALES:-0 0.25 0.5 0.75 1}"
 ./scripts/bootstrap >&2
 # shellcheck disable=SC1091
@@ -58,12 +56,7 @@ EOF
       ;;
     december)
       best=$(python3 -c "import json; print(json.load(open('$OUT/november.json'))['choice'])")
-      for n in 500 600 700; do
-        ./scripts/evaluate --scenario "$TEST" --set "ev.n_ev=$n" --policy "$best" \
-          --days december --out "$OUT/december-${n}ev" --resume --no-progress
-        python -m tsodso_experiments.compare --evaluations "$OUT/december-${n}ev" "$REF-${n}ev" \
-          "$REF-${n}ev/oracle" --out "$OUT/december-${n}ev/compare" > /dev/null
-      done ;;
+      reports/learning-69bus/december.sh "$best" "$OUT" ;;
     *) echo "noise.sh: unknown step '$step' (warm november december)" >&2; exit 2 ;;
   esac
 done

@@ -17,13 +17,11 @@ cd "$ROOT"
 steps=("$@")
 [ ${#steps[@]} -eq 0 ] && steps=(november december)
 SCENARIO=config/scenarios/ieee69_train.yaml
-TEST=config/scenarios/ieee69_test_day.yaml
 SHIPPED=policies/la-dppo-ieee33-120ev-guarded-seed1.pt
 TUNED=reports/learning-69bus/finetune-lr1e-4/policies/la-dppo-seed0.pt
 SCRATCH=reports/learning-69bus/policies/la-dppo-seed0.pt
 OUT=reports/learning-69bus/sampled
 MEANS=reports/learning-69bus/finetune-lr1e-4/november  # the shipped and fine-tuned means
-REF=reports/learning-69bus/december-seed0  # + -<n>ev: the December months and oracle/
 ./scripts/bootstrap >&2
 # shellcheck disable=SC1091
 source scripts/env.sh
@@ -45,12 +43,7 @@ import json
 t = {m: v['cumulative_total_gbp'] for m, v in json.load(open('$OUT/november/compare/summary.json'))['methods'].items()}
 print(max(t, key=t.get))")
       echo "sampled.sh: November's choice at 700 EVs: $best" >&2
-      for n in 500 600 700; do
-        ./scripts/evaluate --scenario "$TEST" --set "ev.n_ev=$n" --policy "$best" \
-          --days december --out "$OUT/december-${n}ev" --resume --no-progress
-        python -m tsodso_experiments.compare --evaluations "$OUT/december-${n}ev" "$REF-${n}ev" \
-          "$REF-${n}ev/oracle" --out "$OUT/december-${n}ev/compare" > /dev/null
-      done ;;
+      reports/learning-69bus/december.sh "$best" "$OUT" ;;
     *) echo "sampled.sh: unknown step '$step' (november december)" >&2; exit 2 ;;
   esac
 done
