@@ -41,3 +41,11 @@ for lay in "${layouts[@]}"; do
   done
 done
 python -m tsodso_experiments.compare --learning "$OUT/november" --out "$OUT/november"
+if [ -n "${FORECAST:-}" ]; then  # beside them: the policy trained under perfect before the KL
+  # guard (policies/README.md) and the shipped one (trained under declared), the same days
+  for ref in unguarded-seed0:policies/la-dppo-ieee33-120ev-seed0.pt \
+    shipped:policies/la-dppo-ieee33-120ev-guarded-seed1.pt; do
+    ./scripts/evaluate --policy "${ref#*:}" --split train --days november \
+      --out "$OUT/november-reference/${ref%%:*}" --resume --no-progress "${EVAL[@]}"
+  done
+fi
