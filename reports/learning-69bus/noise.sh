@@ -5,7 +5,7 @@
 # days at 500 and 700 EVs; the scale with the highest November total over both sizes is chosen,
 # and evaluated over December at 500, 600 and 700 EVs against the oracle's month.
 #   reports/learning-69bus/noise.sh [STEP ...]   (steps: warm november december; default all)
-# warm: November's TSO schedules at 500 EVs (those at 700 are sampled.sh's);
+# warm: November's TSO schedules at 500 EVs (those at 700 are run.sh's warm step's);
 # november: noise/november-<n>ev/ and the choice in noise/november.json;
 # december: noise/december-<n>ev/ and its compare/ beside december-seed0-<n>ev/ (oracle/ there).
 # SCALES (default "0 0.25 0.5 0.75 1"). Resumable (--resume).

@@ -219,6 +219,7 @@ def test_a_noise_scale_goes_from_the_mean_to_the_trained_gaussian(tmp_path: Path
         (f"{SHIPPED}@sample:x", DAY, "@sample:SEED:SCALE (SEED a non-negative integer"),
         (f"{SHIPPED}@sample:0:-1", DAY, "SCALE a number ≥ 0"),
         (f"{SHIPPED}@sample:0:1:2", DAY, "SCALE a number ≥ 0"),
+        (f"{SHIPPED}@sample:0:inf", DAY, "SCALE a number ≥ 0"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(

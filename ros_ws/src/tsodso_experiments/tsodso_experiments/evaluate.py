@@ -48,6 +48,7 @@ import calendar
 import csv
 import datetime as dt
 import json
+import math
 import shlex
 import sys
 import time
@@ -260,7 +261,7 @@ def sample_spec(spec: str) -> tuple[str, int | None, float | None]:
             scale = float(parts[1])
         except ValueError:
             scale = -1.0
-        if scale >= 0.0:
+        if math.isfinite(scale) and scale >= 0.0:
             return head, int(parts[0]), scale
     raise EvaluationError(
         f"--policy {spec!r}: write {head}{SAMPLE_SUFFIX}, {head}{SAMPLE_SUFFIX}:SEED or "
