@@ -88,9 +88,7 @@ class DayNoise:
     ) -> None:
         if not scale >= 0.0:
             raise ValueError(f"noise scale {scale!r} must be ≥ 0 (1: the trained Gaussian)")
-        self.eps = action_noise(seed, day_ordinal, agents, n_ticks)
-        if scale != 1.0:
-            self.eps = self.eps * scale
+        self.eps = action_noise(seed, day_ordinal, agents, n_ticks) * scale  # ×1.0 is exact
 
     def actions(self, policy: Any, obs: np.ndarray, tick: int) -> np.ndarray:
         """Env actions (n, 3) of ``policy`` (one with ``mean_std``) for ``obs`` at ``tick``."""

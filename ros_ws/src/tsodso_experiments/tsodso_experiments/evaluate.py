@@ -253,21 +253,27 @@ def sample_spec(spec: str) -> tuple[str, int | None, float | None]:
         return spec, None, None
     if tail == "":
         return head, 0, None
-    parts = tail[1:].split(":") if tail.startswith(":") else []
-    if 1 <= len(parts) <= 2 and parts[0].isdigit():
-        if len(parts) == 1:
-            return head, int(parts[0]), None
-        try:
-            scale = float(parts[1])
-        except ValueError:
-            scale = -1.0
-        if math.isfinite(scale) and scale >= 0.0:
-            return head, int(parts[0]), scale
+    seed_text, colon, scale_text = tail[1:].partition(":")
+    if tail.startswith(":") and seed_text.isdigit():
+        if not colon:
+            return head, int(seed_text), None
+        scale = _finite_float(scale_text)
+        if scale is not None and scale >= 0.0:
+            return head, int(seed_text), scale
     raise EvaluationError(
         f"--policy {spec!r}: write {head}{SAMPLE_SUFFIX}, {head}{SAMPLE_SUFFIX}:SEED or "
         f"{head}{SAMPLE_SUFFIX}:SEED:SCALE (SEED a non-negative integer, SCALE a number ≥ 0: "
         "the std's multiple)"
     )
+
+
+def _finite_float(text: str) -> float | None:
+    """``float(text)`` if it is a finite number, else None."""
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
 
 
 def _sampled(name: str, policy: Any, seed: int, scale: float) -> Method:
