@@ -9,7 +9,9 @@
 # INIT (default the shipped policy) is the policy it starts from and is chosen against;
 # TRAIN=wednesdays (default) or winter (every day of January and February, whose loads are
 # December's: warm them with python -m tsodso_env.warm --scenario $SCENARIO --split train
-# --days ...); TAG names the variant in the folders (default none).
+# --days ...); OBS (default the start's layout) trains on another ev.observation, one that
+# extends the start's (grid for a base start: the start widened, train.init_policy); TAG names
+# the variant in the folders (default none).
 #   (default 300 iterations; steps: train november december diagnostics; default the first three)
 # train: the runs (SEEDS, default "0") into runs/learning-69bus-finetune-lr$LR/, their final
 #   policies kept in finetune-lr$LR/policies/;
@@ -41,6 +43,8 @@ RUNS=runs/learning-69bus-finetune-lr$LR$TAG
 OUT=reports/learning-69bus/finetune-lr$LR$TAG
 START=$OUT/november/shipped  # the start policy's November (named for the default start)
 [ -n "${INIT:-}" ] && START=$OUT/november/start
+OBS_SET=()
+[ -n "${OBS:-}" ] && OBS_SET=(--set "ev.observation=$OBS")
 REF=reports/learning-69bus/december-seed0  # + -<n>ev: the policies' and the oracle's days
 case "${TRAIN:-wednesdays}" in
   wednesdays) DAYS=$(python3 -c "import datetime as d; s=d.date(2016,1,6); print(' '.join(str(s+d.timedelta(weeks=k)) for k in range(48)))") ;;
@@ -73,7 +77,7 @@ for step in "${steps[@]}"; do
           # shellcheck disable=SC2086
           ./scripts/train --scenario "$SCENARIO" --algo la-dppo --episodes "$ITER" --seed "$seed" \
             --days $DAYS --warm-only --out-dir "$RUNS" --no-progress \
-            --set "train.init_policy=$SHIPPED" --set "train.actor_lr=$LR" \
+            --set "train.init_policy=$SHIPPED" --set "train.actor_lr=$LR" "${OBS_SET[@]}" \
             > "$RUNS/log-seed$seed.txt" 2>&1
         fi
       done

@@ -37,22 +37,7 @@ for step in "${steps[@]}"; do
           --set "ev.n_ev=$n" --policy "${specs%,}" --out "$OUT/november-${n}ev" --resume \
           --no-progress
       done
-      python3 - "$OUT" <<'EOF'
-import json
-import sys
-
-out = sys.argv[1]
-rows = {}
-for n in (500, 700):
-    for m, v in json.load(open(f"{out}/november-{n}ev/summary.json"))["methods"].items():
-        rows.setdefault(m, {})[f"{n}ev"] = v["cumulative_total_gbp"]
-for m in rows:
-    rows[m]["both"] = sum(rows[m].values())
-best = max(rows, key=lambda m: rows[m]["both"])
-json.dump({"rule": "highest November total over 500 and 700 EVs", "choice": best,
-           "november_total_gbp": rows}, open(f"{out}/november.json", "w"), indent=2)
-print(f"noise.sh: November's choice: {best}", file=sys.stderr)
-EOF
+      python3 reports/learning-69bus/choose.py "$OUT"
       ;;
     december)
       best=$(python3 -c "import json; print(json.load(open('$OUT/november.json'))['choice'])")

@@ -13,18 +13,26 @@
 # runs/learning-obs-kl0.01/ and reports/learning-obs/kl0.01/; SEEDS (default "0 1 2") trains and
 # evaluates only these seeds. FORECAST=perfect trains and evaluates (November and December) every
 # run under ev.forecast=perfect (each EV's session known: §2's 99 % target), into
-# runs/learning-obs-<...>-perfect/ and reports/learning-obs/<...>/perfect/.
+# runs/learning-obs-<...>-perfect/ and reports/learning-obs/<...>/perfect/. EXTRA (space-separated
+# KEY=VALUE) adds scenario overrides to every run and needs TAG, the name of its folders:
+# runs/learning-obs-<...>-TAG/ and reports/learning-obs/<...>/TAG/.
 set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT"
 ITER=${1:-800}
 layouts=("${@:2}")
 [ ${#layouts[@]} -eq 0 ] && layouts=(paper base time price window)
-OUT=reports/learning-obs${KL:+/kl$KL}${FORECAST:+/$FORECAST}
-RUNS=runs/learning-obs${KL:+-kl$KL}${FORECAST:+-$FORECAST}
+if [ -n "${EXTRA:-}" ] && [ -z "${TAG:-}" ]; then
+  echo "run.sh: EXTRA=\"$EXTRA\" needs TAG=<name> for its folders (the runs would mix with the untagged ones)" >&2
+  exit 2
+fi
+OUT=reports/learning-obs${KL:+/kl$KL}${FORECAST:+/$FORECAST}${TAG:+/$TAG}
+RUNS=runs/learning-obs${KL:+-kl$KL}${FORECAST:+-$FORECAST}${TAG:+-$TAG}
 SETS=("ev.observation=LAYOUT")
 [ -n "${KL:-}" ] && SETS+=("train.target_kl=$KL")
 [ -n "${FORECAST:-}" ] && SETS+=("ev.forecast=$FORECAST")
+# shellcheck disable=SC2206
+[ -n "${EXTRA:-}" ] && SETS+=($EXTRA)
 EVAL=()
 [ -n "${FORECAST:-}" ] && EVAL=(--set "ev.forecast=$FORECAST")
 for lay in "${layouts[@]}"; do

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from ev_agents.observation import (
+    GRID_FEATURES,
     OBS_BOUNDS,
     OBSERVATIONS,
     WINDOW_FEATURES,
@@ -83,9 +84,10 @@ def test_prices_beyond_the_window_or_the_horizon_change_nothing() -> None:
 
 def test_the_layouts_grow_step_by_step_and_bad_names_are_refused() -> None:
     names = list(OBSERVATIONS)
-    assert names == ["paper", "base", "time", "price", "window"]
-    for a, b in itertools.pairwise(names):
+    assert names == ["paper", "base", "time", "price", "window", "grid"]
+    for a, b in itertools.pairwise(names[:-1]):
         assert OBSERVATIONS[b][: len(OBSERVATIONS[a])] == OBSERVATIONS[a]
+    assert OBSERVATIONS["grid"] == OBSERVATIONS["base"] + GRID_FEATURES  # beside the steps
     assert all(k in OBS_BOUNDS for layout in OBSERVATIONS.values() for k in layout)
     with pytest.raises(ValueError, match="use one of"):
         layout_of("everything")

@@ -30,16 +30,17 @@ N_TICKS = 48  # room for a restarted host to rejoin on a slow, loaded machine
 
 
 def _policies(folder: Path) -> tuple[Path, Path]:
-    """A valid checkpoint (randomly initialised, the live layout) and one whose layout asks for
-    a feature no host can build: the realised departure, which a host cannot know."""
+    """A valid checkpoint (randomly initialised, of the grid layout: the hosts observe the
+    voltages of /dso/grid_state) and one whose layout asks for a feature no host can build: the
+    realised departure, which a host cannot know."""
     from ev_agents.checkpoint import save_policy
     from ev_agents.network import ActorCritic
-    from ev_agents.observation import PAPER_OBS_LAYOUT
+    from ev_agents.observation import OBSERVATIONS, PAPER_OBS_LAYOUT
 
     folder.mkdir()
     good, bad = folder / "random_init.pt", folder / "future_layout.pt"
     meta = {"scenario": "test", "training_command": "none: random initialisation (test)"}
-    save_policy(good, ActorCritic(seed=3), meta)
+    save_policy(good, ActorCritic(obs_layout=OBSERVATIONS["grid"], seed=3), meta)
     future = (*PAPER_OBS_LAYOUT, "realised_departure_h")
     save_policy(bad, ActorCritic(obs_layout=future, seed=3), meta)
     return good, bad

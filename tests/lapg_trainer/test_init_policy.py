@@ -15,7 +15,7 @@ from small_scenario import SCENARIO, SET_ARGS, TRAIN_DAYS
 
 from ev_agents.checkpoint import load_policy, policy_sha256, save_policy
 from ev_agents.network import ActorCritic
-from ev_agents.observation import OBS_LAYOUT
+from ev_agents.observation import OBS_LAYOUT, OBSERVATIONS
 from lapg_trainer.algos import IndependentLearner, SharedLearner
 from lapg_trainer.config import TrainConfig
 from lapg_trainer.coordinator import Coordinator
@@ -57,12 +57,38 @@ def test_every_learner_starts_from_the_file(tmp_path: Path) -> None:
 
 
 def test_a_file_that_does_not_fit_is_one_clear_error(tmp_path: Path) -> None:
-    other_layout = _policy_file(tmp_path / "paper.pt", layout=OBS_LAYOUT[:5])
-    with pytest.raises(ValueError, match=r"train.init_policy: .*ev.observation"):
+    other_layout = _policy_file(tmp_path / "time.pt", layout=OBSERVATIONS["time"])
+    with pytest.raises(ValueError, match=r"train.init_policy: .*does not extend.*ev.observation"):
         SharedLearner(OBS_LAYOUT, IDS, GROUPS, TrainConfig(seed=0, init_policy=str(other_layout)))
     small = _policy_file(tmp_path / "small.pt", hidden=(16, 8))
     with pytest.raises(ValueError, match=r"hidden_sizes \[16, 8\].*train.hidden_sizes"):
         IndependentLearner(OBS_LAYOUT, IDS, TrainConfig(algo="ppo", seed=0, init_policy=str(small)))
+
+
+def test_a_run_of_a_wider_layout_starts_from_the_file_widened(tmp_path: Path) -> None:
+    """A base policy starting a grid run acts and values exactly as the file does, and the new
+    features' norm starts from their prior (the ±0.05 pu band around 1 pu)."""
+    f = _policy_file(tmp_path / "base.pt")
+    start = load_policy(f)
+    grid = OBSERVATIONS["grid"]
+    cfg = TrainConfig(algo="la-dppo", seed=0, init_policy=str(f))
+    for learner in (
+        SharedLearner(grid, IDS, GROUPS, cfg),
+        Coordinator(grid, IDS, cfg, [dt.date(2016, 3, 2)]),
+    ):
+        wide = learner.policy
+        assert wide.obs_layout == grid
+        obs = np.random.default_rng(1).normal(3.0, 2.0, size=(32, len(OBS_LAYOUT)))
+        volts = np.random.default_rng(2).uniform(0.9, 1.05, size=(32, 2))
+        o, ow = obs.astype(np.float32), np.hstack([obs, volts]).astype(np.float32)
+        np.testing.assert_array_equal(wide.mean_std(ow)[0], start.mean_std(o)[0])
+        np.testing.assert_array_equal(wide.mean_std(ow)[1], start.mean_std(o)[1])
+        with torch.no_grad():
+            v_wide = wide.value(torch.from_numpy(ow))
+            assert torch.equal(v_wide, start.value(torch.from_numpy(o)))
+        np.testing.assert_array_equal(wide.obs_norm.mean[-2:].numpy(), [1.0, 1.0])
+        np.testing.assert_allclose(wide.obs_norm.var[-2:].numpy(), [0.05**2] * 2)
+        np.testing.assert_array_equal(wide.obs_norm.mean[:8].numpy(), start.obs_norm.mean.numpy())
 
 
 def _argv(out: Path, *extra: str) -> list[str]:

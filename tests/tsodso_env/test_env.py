@@ -71,6 +71,28 @@ def test_parallel_api_with_the_day_ahead_extras(scenario: dict, provider: DayAhe
     assert env.core.tick == N_TICKS
 
 
+def test_the_grid_layout_observes_the_voltages_settled_last_tick(
+    scenario: dict, provider: DayAheadProvider
+) -> None:
+    """ev.observation: grid adds the voltage at the EV's bus and the feeder's lowest, both of
+    the tick settled before (tick 0: the base solve without EVs), never of the tick to come."""
+    env = make_env({**scenario, "ev": {**scenario["ev"], "observation": "grid"}}, provider)
+    core = env.core
+    obs, info = core.reset_arrays(day=DAYS[0])
+    bus, low = (
+        core.obs_layout.index("bus_voltage_pu"),
+        core.obs_layout.index("feeder_voltage_min_pu"),
+    )
+    volts = np.asarray(info["grid"]["voltage_pu"])
+    for _ in range(N_TICKS):
+        np.testing.assert_array_equal(obs[:, bus], volts[core.bus_index])
+        np.testing.assert_array_equal(obs[:, low], volts.min())
+        a = np.tile([0.0, 1.0, 0.0], (core.n, 1))  # every EV charging: the voltages fall
+        obs, _, _, info = core.step_arrays(a)
+        volts = np.asarray(info["grid"]["voltage_pu"])
+    assert obs[:, low].max() < 1.0
+
+
 def test_parallel_seed(scenario: dict, provider: DayAheadProvider) -> None:
     parallel_seed_test(lambda: make_env(scenario, provider), num_cycles=N_TICKS)
 
@@ -296,6 +318,7 @@ def test_unwritable_cache_keeps_the_schedule(scenario: dict, tmp_path: Path, cap
         ("priced", "declared", "base"),
         ("firm", "declared", "base"),
         ("priced", "declared", "window"),
+        ("priced", "declared", "grid"),
     ],
 )
 def test_live_host_matches_the_environment(
@@ -305,7 +328,8 @@ def test_live_host_matches_the_environment(
     policy trained offline behaves the same in the live graph; with firm FR both hold R̂. Under
     ev.forecast: declared (home EVs leaving inside the window) the host holds only its EVs'
     declarations and the realised day, as the environment does. With the day-ahead extras
-    (``window``) the host builds them from its schedule and its EVs' declarations alone."""
+    (``window``) the host builds them from its schedule and its EVs' declarations alone; with
+    the grid extras (``grid``) from the voltages its settlements carry."""
     from ev_agents.host import EvHost, HostSchedule
     from ev_agents.network import ActorCritic
     from ev_agents.observation import layout_of
@@ -337,7 +361,7 @@ def test_live_host_matches_the_environment(
             held = core.fleet_day.firm.reserve_kw[t] * info["dispatch"]["connected"]
             np.testing.assert_allclose(info["dispatch"]["fr_kw"], held, rtol=0, atol=1e-9)
         res = core.last_result
-        _, rw, _ = host.settle(res.p_lmp_gbp_per_kwh, res.q_lmp_gbp_per_kvarh)
+        _, rw, _ = host.settle(res.p_lmp_gbp_per_kwh, res.q_lmp_gbp_per_kvarh, res.voltage_pu)
         np.testing.assert_allclose(rw.total_gbp, rewards, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(
         host.fleet_day.departure_shortfall_kwh(), core.fleet_day.departure_shortfall_kwh()

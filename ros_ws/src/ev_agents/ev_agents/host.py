@@ -23,7 +23,13 @@ from dso_node.day import DsoDay, substation_prices
 from ev_agents.checkpoint import PolicyFileError, load_any_policy, policy_sha256
 from ev_agents.dispatch import TARGET_TOL_KWH, Dispatch, FleetDay, RewardBreakdown, reward
 from ev_agents.network import DayNoise
-from ev_agents.observation import OBS_LAYOUT, OBSERVATIONS, observe, unknown_features
+from ev_agents.observation import (
+    OBS_LAYOUT,
+    OBSERVATIONS,
+    grid_features,
+    observe,
+    unknown_features,
+)
 from ev_agents.rules import make_rule_policy
 from tsodso_core.clock import TICK_H, tick_time
 from tsodso_core.fleet import HOME, fleet_from_scenario
@@ -198,6 +204,7 @@ class EvHost:
         self._dso = DsoDay(scenario)
         self._bus_index = np.array([self._dso.feeder.bus_index(int(b)) for b in self.bus])
         self._lmp_p = self._lmp_q = np.zeros(len(self.idx))
+        self._grid: dict[str, Any] | None = None  # the voltages settled at t − 1 (grid layout)
         self._lmp_t: np.ndarray | None = None  # the day-ahead λ^T per tick (start)
         self.pending: Dispatch | None = None
         self._noise: DayNoise | None = None  # the day's ε of ev.action_seed, drawn once
@@ -241,12 +248,20 @@ class EvHost:
             day_prices_gbp_per_kwh = substation_prices(self.scenario, self.n_ticks)
         self._lmp_t = np.asarray(day_prices_gbp_per_kwh, dtype=float)
         base = self._dso.solve_tick(0, float(self._lmp_t[0]))
-        self.observe_grid(base.p_lmp_gbp_per_kwh, base.q_lmp_gbp_per_kvarh)
+        self.observe_grid(base.p_lmp_gbp_per_kwh, base.q_lmp_gbp_per_kvarh, base.voltage_pu)
 
-    def observe_grid(self, p_lmp_by_bus: Sequence[float], q_lmp_by_bus: Sequence[float]) -> None:
-        """Remember the settled LMPs (arrays over all feeder buses) at this host's EV buses."""
+    def observe_grid(
+        self,
+        p_lmp_by_bus: Sequence[float],
+        q_lmp_by_bus: Sequence[float],
+        voltage_pu_by_bus: Sequence[float] | None = None,
+    ) -> None:
+        """Remember the settled LMPs (arrays over all feeder buses) at this host's EV buses, and
+        the grid extras of the settled voltages where given (else the last ones stay)."""
         self._lmp_p = np.asarray(p_lmp_by_bus, dtype=float)[self._bus_index]
         self._lmp_q = np.asarray(q_lmp_by_bus, dtype=float)[self._bus_index]
+        if voltage_pu_by_bus is not None:
+            self._grid = grid_features(voltage_pu_by_bus, self._bus_index)
 
     def observations(self, layout: Sequence[str] = OBS_LAYOUT) -> np.ndarray:
         """o_t of every EV in ``layout`` (a policy's ``obs_layout``), shape (n, len(layout))."""
@@ -259,6 +274,7 @@ class EvHost:
             self.n_ticks,
             layout,
             self._lmp_t,
+            self._grid,
         )
 
     def act(self, policy: Any, generator: Any = None) -> Dispatch:
@@ -282,16 +298,20 @@ class EvHost:
         return self.pending
 
     def settle(
-        self, p_lmp_by_bus: Sequence[float], q_lmp_by_bus: Sequence[float]
+        self,
+        p_lmp_by_bus: Sequence[float],
+        q_lmp_by_bus: Sequence[float],
+        voltage_pu_by_bus: Sequence[float] | None = None,
     ) -> tuple[Dispatch, RewardBreakdown, np.ndarray]:
-        """The DSO settled the tick: reward at the settled LMPs, advance energy.
+        """The DSO settled the tick: reward at the settled LMPs, advance energy (the voltages,
+        all buses, are observed for the grid layout).
 
         Returns the dispatch, its reward and the energy at the start of the settled tick.
         """
         if self.pending is None:
             raise RuntimeError("settle() without act() for this tick")
         t, d = self.tick, self.pending
-        self.observe_grid(p_lmp_by_bus, q_lmp_by_bus)
+        self.observe_grid(p_lmp_by_bus, q_lmp_by_bus, voltage_pu_by_bus)
         rw = reward(
             d,
             self._lmp_p,
@@ -309,6 +329,7 @@ class EvHost:
         self,
         p_lmp_by_bus: Sequence[float] | None = None,
         q_lmp_by_bus: Sequence[float] | None = None,
+        voltage_pu_by_bus: Sequence[float] | None = None,
     ) -> tuple[Dispatch, RewardBreakdown, np.ndarray]:
         """The DSO settled the current tick without this host's dispatch: the EVs were idle
         (P = Q = R = 0; travel still consumes), whatever the host had dispatched.
@@ -322,7 +343,7 @@ class EvHost:
             zeros, zeros, zeros, zeros, zeros, zeros, zeros, self.fleet_day.connected.copy()
         )
         if p_lmp_by_bus is not None and q_lmp_by_bus is not None:
-            self.observe_grid(p_lmp_by_bus, q_lmp_by_bus)
+            self.observe_grid(p_lmp_by_bus, q_lmp_by_bus, voltage_pu_by_bus)
         rw = reward(idle, 0.0, 0.0, 0.0, self.kappa, TICK_H)  # nothing held, nothing owed
         energy = self.fleet_day.energy_kwh.copy()
         self.fleet_day.advance(idle)

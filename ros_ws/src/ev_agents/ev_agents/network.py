@@ -22,7 +22,7 @@ from torch import nn
 from torch.func import functional_call, vmap
 
 from .dispatch import ACTION_DIM, ACTION_HIGH, ACTION_LOW
-from .observation import OBS_LAYOUT, check_obs
+from .observation import OBS_LAYOUT, WIDEN_PRIOR, check_obs, widen_layout
 
 ACTION_LAYOUT: tuple[str, ...] = ("a_fr", "a_p", "a_q")
 TORCH_THREADS_ENV = "TSODSO_TORCH_THREADS"
@@ -340,3 +340,29 @@ class ActorCritic(nn.Module):
         o = torch.from_numpy(check_obs(obs, self.obs_dim))
         u, _, _ = self._sample(o, generator, deterministic)
         return raw_to_env_actions(u.double().numpy())
+
+
+@torch.no_grad()
+def widen_policy(start: ActorCritic, obs_layout: Sequence[str]) -> ActorCritic:
+    """``start`` on a layout that extends its own by new features (e.g. ``base`` → ``grid``),
+    acting and valuing exactly as ``start`` does: the first layers of actor and critic get zero
+    weights for the new inputs, and the observation norm keeps ``start``'s moments for the old
+    features and starts the new ones from ``observation.WIDEN_PRIOR`` (else mean 0, variance 1).
+
+    What fine-tuning a trained policy on a richer observation starts from; ValueError unless
+    ``obs_layout`` starts with ``start.obs_layout``.
+    """
+    new = widen_layout(start.obs_layout, obs_layout)
+    wide = ActorCritic(obs_layout, start.hidden_sizes, min_std=start.min_std)
+    state = {k: v.clone() for k, v in start.state_dict().items()}
+    d0 = start.obs_dim
+    for name in ("actor_body.0.weight", "critic.0.0.weight"):
+        w = torch.zeros(state[name].shape[0], wide.obs_dim, dtype=state[name].dtype)
+        w[:, :d0] = state[name]
+        state[name] = w
+    prior = torch.tensor([WIDEN_PRIOR.get(k, (0.0, 1.0)) for k in new], dtype=torch.float64)
+    state["obs_norm.mean"] = torch.cat([state["obs_norm.mean"], prior[:, 0]])
+    state["obs_norm.var"] = torch.cat([state["obs_norm.var"], prior[:, 1]])
+    wide.load_state_dict(state, strict=True)
+    wide.metadata = dict(start.metadata)
+    return wide

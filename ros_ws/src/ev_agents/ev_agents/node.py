@@ -434,7 +434,9 @@ class EvHostNode(Node):
         mine = self.get_name() in msg.settled_hosts
         settled = self.host.pending is not None and mine
         if settled:
-            d, rw, energy = self.host.settle(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
+            d, rw, energy = self.host.settle(
+                msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh, msg.voltage_pu
+            )
             self._on_settled(tick, d, rw)
             settled = self._settled_mark(tick, msg)
         else:
@@ -443,7 +445,9 @@ class EvHostNode(Node):
                     f"tick {tick}: the DSO settled a dispatch of this host that a restart lost;"
                     " its EVs are counted idle here"
                 )
-            d, rw, energy = self.host.settle_idle(msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh)
+            d, rw, energy = self.host.settle_idle(
+                msg.p_lmp_gbp_per_kwh, msg.q_lmp_gbp_per_kvarh, msg.voltage_pu
+            )
             self.get_logger().warning(
                 f"tick {tick}: the DSO settled this host's EVs idle (no dispatch by its deadline)",
                 throttle_duration_sec=2.0,

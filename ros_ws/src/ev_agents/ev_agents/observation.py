@@ -18,6 +18,17 @@ real time from the day-ahead schedule and the EV's own declaration, none from th
   hours from now to its min (the cheapest energy), mean and max of λFR and the hours to its
   max. 0 for an EV not plugged in; with no deadline pending the window is this tick.
 
+Grid extras (``ev.observation: grid``): the feeder's state the DSO publishes on
+/dso/grid_state, settled at tick t − 1 as λP and λQ are (:func:`grid_features`):
+
+* ``bus_voltage_pu``: the voltage magnitude at the EV's bus;
+* ``feeder_voltage_min_pu``: the lowest voltage magnitude on the feeder.
+
+λP jumps only once a voltage limit binds; these show how close the feeder is to it before it
+does (issue 21 §4: at 700 EVs the fleet's charge at one tick tips the 69-bus feeder into its
+voltage slack). A policy of the ``base`` layout widened to ``grid`` (:func:`widen_layout`)
+starts from these features' :data:`WIDEN_PRIOR` moments.
+
 Timing (docs/architecture.md, "Model notes"): at tick t, λP and λQ at the EV's bus are those
 *settled at tick t − 1* (tick 0: a base solve without EVs); λFR and R̃ are the day-ahead values
 of tick t (R̃ shown as 0 while the EV is away); E, connected, hours to departure and energy
@@ -55,13 +66,23 @@ WINDOW_FEATURES: tuple[str, ...] = (
     "window_fr_price_max_gbp_per_kw_h",
     "hours_to_fr_price_max",
 )
-#: ``ev.observation`` → layout: the ablation's steps, each adding to the one before
+GRID_FEATURES: tuple[str, ...] = ("bus_voltage_pu", "feeder_voltage_min_pu")
+#: ``ev.observation`` → layout: the ablation's steps, each adding to the one before; ``grid``
+#: adds the feeder's voltages to ``base``
 OBSERVATIONS: dict[str, tuple[str, ...]] = {
     "paper": PAPER_OBS_LAYOUT,
     "base": OBS_LAYOUT,
     "time": OBS_LAYOUT + TIME_FEATURES,
     "price": OBS_LAYOUT + TIME_FEATURES + ("lmp_t_gbp_per_kwh",),
     "window": OBS_LAYOUT + TIME_FEATURES + ("lmp_t_gbp_per_kwh",) + WINDOW_FEATURES,
+    "grid": OBS_LAYOUT + GRID_FEATURES,
+}
+#: (mean, variance) a new feature's observation norm starts from when a trained policy is
+#: widened to a layout with it (``ev_agents.network.widen_policy``): the voltages' ±0.05 pu
+#: band around 1 pu maps to [−1, 1]; any other feature starts at (0, 1)
+WIDEN_PRIOR: dict[str, tuple[float, float]] = {
+    "bus_voltage_pu": (1.0, 0.05**2),
+    "feeder_voltage_min_pu": (1.0, 0.05**2),
 }
 ACTION_LAYOUT: tuple[str, ...] = ("a_fr", "a_p", "a_q")
 
@@ -84,6 +105,8 @@ OBS_BOUNDS: dict[str, tuple[float, float]] = {
     "window_fr_price_mean_gbp_per_kw_h": (-np.inf, np.inf),
     "window_fr_price_max_gbp_per_kw_h": (-np.inf, np.inf),
     "hours_to_fr_price_max": (0.0, TICKS_PER_DAY * TICK_H),
+    "bus_voltage_pu": (0.0, np.inf),
+    "feeder_voltage_min_pu": (0.0, np.inf),
 }
 DAY_AHEAD_FEATURES = frozenset((*TIME_FEATURES, "lmp_t_gbp_per_kwh", *WINDOW_FEATURES))
 
@@ -103,6 +126,27 @@ def layout_of(name: str) -> tuple[str, ...]:
 def scenario_layout(scenario: Mapping[str, Any]) -> tuple[str, ...]:
     """The layout a policy trained on ``scenario`` observes (its ``ev.observation``)."""
     return layout_of(str((scenario.get("ev") or {}).get("observation", "base")))
+
+
+def widen_layout(theirs: Sequence[str], ours: Sequence[str]) -> tuple[str, ...]:
+    """The features ``ours`` adds after ``theirs`` (a trained policy's layout), which a policy
+    of ``theirs`` can be widened by; ValueError unless ``ours`` starts with ``theirs``."""
+    theirs, ours = tuple(theirs), tuple(ours)
+    if ours[: len(theirs)] != theirs:
+        raise ValueError(
+            f"layout {list(ours)} does not extend {list(theirs)}: a policy can only be widened "
+            "by features after its own"
+        )
+    return ours[len(theirs) :]
+
+
+def grid_features(
+    voltage_pu_by_bus: Sequence[float], bus_index: np.ndarray
+) -> dict[str, np.ndarray | float]:
+    """The grid extras (module docstring) from one tick's settled voltages (all feeder buses,
+    pu) at the EVs' bus positions ``bus_index`` (n,)."""
+    v = np.asarray(voltage_pu_by_bus, dtype=float)
+    return {"bus_voltage_pu": v[bus_index], "feeder_voltage_min_pu": float(v.min())}
 
 
 def day_ahead_features(
@@ -178,12 +222,14 @@ def observe(
     n_ticks: int,
     layout: Sequence[str] = OBS_LAYOUT,
     lmp_t_gbp_per_kwh: np.ndarray | None = None,
+    grid: Mapping[str, np.ndarray | float] | None = None,
 ) -> np.ndarray:
     """o_t of every EV of ``fleet_day`` (a ``FleetDay``) at its current tick, shape (n, d).
 
     ``fr_price_gbp_per_kw_h`` (≥ n_ticks,) and ``fr_scheduled_kw`` (≥ n_ticks, n) are the
     day-ahead λFR and R̃; the LMPs (n,) are those at each EV's bus settled at the previous tick;
-    ``lmp_t_gbp_per_kwh`` (≥ n_ticks,) the day-ahead λ^T, needed by the day-ahead extras.
+    ``lmp_t_gbp_per_kwh`` (≥ n_ticks,) the day-ahead λ^T, needed by the day-ahead extras;
+    ``grid`` the grid extras of the previous tick (:func:`grid_features`), needed by those.
     At ``tick == n_ticks`` this is the terminal observation.
     """
     t, n = fleet_day.tick, fleet_day.plan.n
@@ -205,6 +251,12 @@ def observe(
         feats["fr_scheduled_kw"] = np.zeros(n)
     feats["lmp_p_gbp_per_kwh"] = lmp_p_gbp_per_kwh
     feats["lmp_q_gbp_per_kvarh"] = lmp_q_gbp_per_kvarh
+    if set(GRID_FEATURES).intersection(layout):
+        if grid is None:
+            raise ValueError(
+                f"observation layout {list(layout)} needs the settled voltages: pass grid"
+            )
+        feats.update(grid)
     if DAY_AHEAD_FEATURES.intersection(layout):
         if lmp_t_gbp_per_kwh is None:
             raise ValueError(

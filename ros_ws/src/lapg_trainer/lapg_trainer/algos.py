@@ -31,7 +31,7 @@ import torch
 from torch.func import functional_call, stack_module_state
 
 from ev_agents.checkpoint import PolicyFileError, load_policy
-from ev_agents.network import ActorCritic, PolicyStep, raw_to_env_actions
+from ev_agents.network import ActorCritic, PolicyStep, raw_to_env_actions, widen_policy
 from ev_agents.observation import check_obs
 
 from . import ppo
@@ -168,15 +168,18 @@ def _norm_stats(stats: UpdateStats, g: AgentGradients, max_norm: float) -> None:
 
 def load_init_policy(cfg: TrainConfig, obs_layout: Sequence[str]) -> ActorCritic | None:
     """The policy of ``cfg.init_policy`` (None where it is empty), checked against the run's
-    network: ValueError naming the mismatch and the fix otherwise."""
+    network: ValueError naming the mismatch and the fix otherwise. A file of a layout that the
+    run's extends (``base`` for a ``grid`` run) is widened to it (``network.widen_policy``)."""
     if not cfg.init_policy:
         return None
     try:
-        start = load_policy(cfg.init_policy, expected_obs_layout=obs_layout)
-    except PolicyFileError as exc:
+        start = load_policy(cfg.init_policy)
+        if start.obs_layout != tuple(obs_layout):
+            start = widen_policy(start, obs_layout)
+    except (PolicyFileError, ValueError) as exc:
         raise ValueError(
-            f"train.init_policy: {exc}; pass a policy of this run's ev.observation or set "
-            "train.init_policy to '' for the seeded init"
+            f"train.init_policy: {exc}; pass a policy of this run's ev.observation (or of a "
+            "layout it extends) or set train.init_policy to '' for the seeded init"
         ) from exc
     theirs = (start.hidden_sizes, start.min_std)
     ours = (tuple(cfg.hidden_sizes), float(cfg.min_std))

@@ -67,8 +67,9 @@ class TrainConfig:
         "",
         "a policy file (save_policy) to start from: its actor, critic and observation norm "
         "replace the seeded init (fine-tuning, e.g. the shipped policy under "
-        "ev.fr_delivery=firm). Its observation layout, hidden_sizes and min_std must be the "
-        "run's; PPO: every agent starts from it. Empty: the seeded init. The seed still draws "
+        "ev.fr_delivery=firm). Its hidden_sizes and min_std must be the run's, its observation "
+        "layout the run's or one the run's extends (base for grid: widened, acting as before); "
+        "PPO: every agent starts from it. Empty: the seeded init. The seed still draws "
         "the days and the noise",
     )
     actor_lr: float = setting(

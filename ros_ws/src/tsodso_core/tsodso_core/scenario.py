@@ -102,10 +102,11 @@ SCHEMA: dict[str, Field] = {
             "layouts): paper (the paper's five features), base (those and connected, hours "
             "to departure, energy needed), time (base and the time of day), price (time and the "
             "day-ahead λT of the tick), window (price and λT, λFR summaries over the EV's "
-            "declared remaining window). A trained policy keeps its own: hosts and evaluations "
-            "observe what its file names",
+            "declared remaining window), grid (base and the voltages settled last tick at the "
+            "EV's bus and the feeder's lowest). A trained policy keeps its own: hosts and "
+            "evaluations observe what its file names",
             default="base",
-            choices=("paper", "base", "time", "price", "window"),
+            choices=("paper", "base", "time", "price", "window", "grid"),
         ),
         action_seed=Field(
             (int, type(None)),

@@ -24,7 +24,8 @@ Per tick t (``VectorEnvCore.step_arrays``, all EVs at once, no per-agent Python 
 
 Observation: ``ev_agents.observation.observe`` (eq. observation and the documented extras of
 ``OBS_LAYOUT``), the function the live EV hosts call too: λP, λQ at the EV's bus are the prices
-*settled at tick t − 1* (at tick 0 from a solve of tick 0 without EV injections); λ^FR_t and R̃_t
+*settled at tick t − 1* (at tick 0 from a solve of tick 0 without EV injections), and so are the
+voltages of the ``grid`` layout; λ^FR_t and R̃_t
 are day-ahead values of tick t; the terminal observation has λ^FR = R̃ = 0.
 
 The fleet is ``tsodso_core.fleet.fleet_from_scenario`` of the scenario (with the ``n_ev`` and
@@ -71,6 +72,7 @@ from ev_agents.firm_reserve import FR_DELIVERY_MODES
 from ev_agents.observation import (
     OBS_BOUNDS,
     OBS_LAYOUT,
+    grid_features,
     observe,
     scenario_layout,
     unknown_features,
@@ -228,6 +230,7 @@ class VectorEnvCore:
         self._price: np.ndarray = np.zeros(self.n_ticks)
         self._lmp_p = np.zeros(fleet.n)
         self._lmp_q = np.zeros(fleet.n)
+        self._grid: dict[str, np.ndarray | float] | None = None  # voltages settled at t − 1
 
     # ---------------------------------------------------------------- properties
     @property
@@ -385,6 +388,7 @@ class VectorEnvCore:
         base = dso.solve_tick(0, float(self._price[0]))
         self._lmp_p = base.p_lmp_gbp_per_kwh[self.bus_index]
         self._lmp_q = base.q_lmp_gbp_per_kvarh[self.bus_index]
+        self._grid = grid_features(base.voltage_pu, self.bus_index)
         self.last_result, self.last_dispatch = base, None
         info = {"day": day.isoformat(), "tick": 0, "grid": _grid_info(base)}
         return self._observe(), info
@@ -455,6 +459,7 @@ class VectorEnvCore:
         rw = self._reward(d, lp, lq, lfr)
         self.fleet_day.advance(d)
         self._lmp_p, self._lmp_q = lp, lq
+        self._grid = grid_features(res.voltage_pu, self.bus_index)
         self.last_result, self.last_dispatch = res, d
         done = self.done
         info: dict[str, Any] = {
@@ -505,6 +510,7 @@ class VectorEnvCore:
             self.n_ticks,
             self.obs_layout,
             self._price,
+            self._grid,
         )
 
     def end_of_day(self) -> dict[str, Any]:
