@@ -22,14 +22,11 @@ read -r -a scales <<< "${SCALES:-0 0.25 0.5 0.75 1}"
 # shellcheck disable=SC1091
 source scripts/env.sh
 mkdir -p "$OUT"
-NOV=$(python3 -c "
-import datetime as d
-print(','.join(str(d.date(2016, 11, 1) + d.timedelta(i)) for i in range(30)))")
 specs=$(printf "$TUNED@sample:0:%s," "${scales[@]}")
 for step in "${steps[@]}"; do
   case "$step" in
     warm)
-      python -m tsodso_env.warm --scenario "$SCENARIO" --split train --days "$NOV" \
+      python -m tsodso_env.warm --scenario "$SCENARIO" --split train --days november \
         --set ev.n_ev=500 --jobs "${PARALLEL:-1}" --no-progress ;;
     november)
       for n in 500 700; do

@@ -38,8 +38,7 @@ for step in "${steps[@]}"; do
     warm)  # the training days, then the 30 November days the seed is chosen on
       python -m tsodso_env.warm --scenario "$SCENARIO" --split train --days "$DAYS" --jobs "$P" \
         --no-progress
-      NOV=$(python3 -c "import datetime as d; print(','.join(str(d.date(2016,11,k)) for k in range(1,31)))")
-      python -m tsodso_env.warm --scenario "$SCENARIO" --split train --days "$NOV" --jobs "$P" \
+      python -m tsodso_env.warm --scenario "$SCENARIO" --split train --days november --jobs "$P" \
         --no-progress ;;
     train)
       one() {

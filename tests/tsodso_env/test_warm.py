@@ -14,7 +14,7 @@ from small_scenario import OVERRIDES, SCENARIO, SET_ARGS
 from tso_node.schedules import DayAheadProvider
 from tsodso_core.scenario import load_scenario
 from tsodso_env.env import TsoDsoEvEnv
-from tsodso_env.warm import day_state
+from tsodso_env.warm import day_state, parse_days
 
 pytestmark = pytest.mark.fast
 
@@ -57,6 +57,19 @@ def test_every_day_is_solved_once_then_found_warm(tmp_path) -> None:
     second = _warm(tmp_path, *args, "--jobs", "1", "--cache-dir", str(tmp_path / "elsewhere"))
     assert second["cache_dir"] == str(tmp_path / "elsewhere")
     assert second["solved"] == 0 and second["warm_before"] == first["solved"]
+
+
+def test_days_by_month_name_or_date_and_one_clear_error_otherwise() -> None:
+    """--days november is its 30 training days, as scripts/evaluate reads it; a month of the
+    other split, or a word that is neither, is one error naming it."""
+    nov = parse_days("November", "train")
+    assert sorted(nov) == [dt.date(2016, 11, k) for k in range(1, 31)]
+    assert parse_days("december", "all") == {dt.date(2016, 12, k) for k in range(1, 32)}
+    assert parse_days(DAYS, "test") == {dt.date(2016, 12, 1), dt.date(2016, 12, 2)}
+    with pytest.raises(ValueError, match="december has no train days"):
+        parse_days("december", "train")
+    with pytest.raises(ValueError, match="'nov' is neither a day"):
+        parse_days("nov", "train")
 
 
 def test_a_bad_split_is_one_clear_error(tmp_path) -> None:

@@ -23,6 +23,7 @@ Mapping and scaling (documented defaults, each overridable):
 
 from __future__ import annotations
 
+import calendar
 import datetime as dt
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -112,6 +113,18 @@ def days_of_split(split: Literal["train", "test"]) -> list[dt.date]:
     start = dt.date(YEAR, 1, 1)
     days = [start + dt.timedelta(days=k) for k in range(simbench.DAYS)]
     return [d for d in days if split_of(d) == split]
+
+
+MONTHS = tuple(calendar.month_name[m].lower() for m in range(1, 13))  # days by month name
+
+
+def month_days(name: str, split: Literal["train", "test"]) -> list[dt.date] | None:
+    """The days of ``split`` in the month ``name`` (``november``: its 30 training days; empty
+    where the month is the other split's), or None where ``name`` is not a month's name."""
+    month = name.strip().lower()
+    if month not in MONTHS:
+        return None
+    return [d for d in days_of_split(split) if d.month == MONTHS.index(month) + 1]
 
 
 def default_bus_types(

@@ -44,7 +44,6 @@ number.
 from __future__ import annotations
 
 import argparse
-import calendar
 import csv
 import datetime as dt
 import json
@@ -61,7 +60,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from dso_node.profiles import days_of_split
+from dso_node.profiles import days_of_split, month_days
 from ev_agents.checkpoint import PolicyFileError, load_any_policy
 from ev_agents.network import DayNoise
 from ev_agents.observation import unknown_features
@@ -88,7 +87,6 @@ ADMM_SCENARIOS = 5
 
 RULE_PREFIX = "rule:"
 SAMPLE_SUFFIX = "@sample"  # POLICY@sample[:SEED[:SCALE]]: the policy's sampled actions
-MONTHS = tuple(calendar.month_name[m].lower() for m in range(1, 13))  # --days by month
 #: a delivered nadir counts as below its limit only by more than this (1 mHz, the resolution
 #: frequency is reported at), so solver rounding of a binding limit does not count
 NADIR_TOL_HZ = 1e-3
@@ -483,9 +481,8 @@ def parse_eval_days(text: str, split: str = "test") -> list[dt.date]:
     The test split is where methods are reported; the training split (``--split train``) is
     where a policy, a seed or a setting may be chosen. A day of the other split is refused."""
     pool = days_of_split(split)
-    month = text.strip().lower()
-    if month in MONTHS:
-        days = [d for d in pool if d.month == MONTHS.index(month) + 1]
+    month, days = text.strip().lower(), month_days(text, split)
+    if days is not None:
         if not days:
             other = "test" if split == "train" else "train"
             raise EvaluationError(
