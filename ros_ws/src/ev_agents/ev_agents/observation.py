@@ -26,7 +26,7 @@ Grid extras (``ev.observation: grid``): the feeder's state the DSO publishes on
 
 λP jumps only once a voltage limit binds; these show how close the feeder is to it before it
 does (issue 21 §4: at 700 EVs the fleet's charge at one tick tips the 69-bus feeder into its
-voltage slack). A policy of the ``base`` layout widened to ``grid`` (:func:`widen_layout`)
+voltage slack). A policy of the ``base`` layout widened to ``grid`` (``network.widen_policy``)
 starts from these features' :data:`WIDEN_PRIOR` moments.
 
 Timing (docs/architecture.md, "Model notes"): at tick t, λP and λQ at the EV's bus are those
