@@ -6,8 +6,9 @@
 #   more: on its own layout (base), the control: what the iterations alone give;
 #   grid: on ev.observation=grid, the start widened by the voltages settled last tick at the
 #         EV's bus and the feeder's lowest (ev_agents.observation; zero weights on them at first).
-# Then the start, more and grid at their mean, and noise.sh's choice (the start at noise scale
-# 0.75) beside them, on the 30 November training days at 500 and 700 EVs
+# Then the start, more and grid, each at its mean and at noise.sh's chosen noise scale (0.75:
+# the start's at that scale is noise.sh's choice), on the 30 November training days at 500 and
+# 700 EVs
 # (grid-lr$LR/november-<n>ev/); the highest November total over both sizes is chosen
 # (grid-lr$LR/november.json, noise.sh's rule) and evaluated over December at 500, 600 and 700 EVs
 # against the oracle's month (december.sh: grid-lr$LR/december-<n>ev/compare/).
@@ -45,7 +46,7 @@ for step in "${steps[@]}"; do
       source scripts/env.sh
       for n in 500 700; do
         ./scripts/evaluate --scenario "$SCENARIO" --split train --days november \
-          --set "ev.n_ev=$n" --policy "$START,$START@sample:0:0.75,$MORE,$GRID" --out "$OUT/november-${n}ev" \
+          --set "ev.n_ev=$n" --policy "$START,$START@sample:0:0.75,$MORE,$MORE@sample:0:0.75,$GRID,$GRID@sample:0:0.75" --out "$OUT/november-${n}ev" \
           --resume --no-progress
       done
       python3 reports/learning-69bus/choose.py "$OUT"
