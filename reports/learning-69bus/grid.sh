@@ -42,15 +42,8 @@ for step in "${steps[@]}"; do
         run more "" && run grid grid
       fi ;;
     november)
-      # shellcheck disable=SC1091
-      source scripts/env.sh
-      for n in 500 700; do
-        ./scripts/evaluate --scenario "$SCENARIO" --split train --days november \
-          --set "ev.n_ev=$n" --policy "$START,$START@sample:0:0.75,$MORE,$MORE@sample:0:0.75,$GRID,$GRID@sample:0:0.75" --out "$OUT/november-${n}ev" \
-          --resume --no-progress
-      done
-      python3 reports/learning-69bus/choose.py "$OUT"
-      ;;
+      m=$START,$START@sample:0:0.75,$MORE,$MORE@sample:0:0.75,$GRID,$GRID@sample:0:0.75
+      reports/learning-69bus/november.sh "$m" "$OUT" ;;
     december)
       best=$(python3 -c "import json; print(json.load(open('$OUT/november.json'))['choice'])")
       reports/learning-69bus/december.sh "$best" "$OUT" ;;

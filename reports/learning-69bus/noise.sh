@@ -29,13 +29,7 @@ for step in "${steps[@]}"; do
       python -m tsodso_env.warm --scenario "$SCENARIO" --split train --days november \
         --set ev.n_ev=500 --jobs "${PARALLEL:-1}" --no-progress ;;
     november)
-      for n in 500 700; do
-        ./scripts/evaluate --scenario "$SCENARIO" --split train --days november \
-          --set "ev.n_ev=$n" --policy "${specs%,}" --out "$OUT/november-${n}ev" --resume \
-          --no-progress
-      done
-      python3 reports/learning-69bus/choose.py "$OUT"
-      ;;
+      reports/learning-69bus/november.sh "${specs%,}" "$OUT" ;;
     december)
       best=$(python3 -c "import json; print(json.load(open('$OUT/november.json'))['choice'])")
       reports/learning-69bus/december.sh "$best" "$OUT" ;;
