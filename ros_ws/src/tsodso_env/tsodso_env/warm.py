@@ -2,7 +2,8 @@
 parallel processes.
 
     python -m tsodso_env.warm --scenario config/scenarios/ieee33_train.yaml --split train \\
-        [--jobs 2] [--days YYYY-MM-DD,...] [--set KEY=VALUE ...] [--cache-dir DIR] [--no-progress]
+        [--jobs 2] [--days YYYY-MM-DD,...|MONTH] [--set KEY=VALUE ...] [--cache-dir DIR] \\
+        [--no-progress]
 
 Training draws a day per episode; a day whose FC-UC is not cached costs a commitment solve in the
 middle of training, and ``scripts/train --warm-only`` trains only on the cached days, so a
