@@ -11,10 +11,11 @@ import sys
 import pytest
 from small_scenario import OVERRIDES, SCENARIO, SET_ARGS
 
+from dso_node.profiles import parse_days
 from tso_node.schedules import DayAheadProvider
 from tsodso_core.scenario import load_scenario
 from tsodso_env.env import TsoDsoEvEnv
-from tsodso_env.warm import day_state, parse_days
+from tsodso_env.warm import day_state
 
 pytestmark = pytest.mark.fast
 
@@ -64,11 +65,11 @@ def test_days_by_month_name_or_date_and_one_clear_error_otherwise() -> None:
     other split, or a word that is neither, is one error naming it."""
     nov = parse_days("November", "train")
     assert sorted(nov) == [dt.date(2016, 11, k) for k in range(1, 31)]
-    assert parse_days("december", "all") == {dt.date(2016, 12, k) for k in range(1, 32)}
-    assert parse_days(DAYS, "test") == {dt.date(2016, 12, 1), dt.date(2016, 12, 2)}
+    assert parse_days("december", "all") == [dt.date(2016, 12, k) for k in range(1, 32)]
+    assert parse_days(DAYS, "test") == [dt.date(2016, 12, 1), dt.date(2016, 12, 2)]
     with pytest.raises(ValueError, match="december has no train days"):
         parse_days("december", "train")
-    with pytest.raises(ValueError, match="'nov' is neither a day"):
+    with pytest.raises(ValueError, match="day 'nov' is not YYYY-MM-DD"):
         parse_days("nov", "train")
 
 

@@ -115,16 +115,43 @@ def days_of_split(split: Literal["train", "test"]) -> list[dt.date]:
     return [d for d in days if split_of(d) == split]
 
 
-MONTHS = tuple(calendar.month_name[m].lower() for m in range(1, 13))  # days by month name
+MONTHS = tuple(calendar.month_name[m].lower() for m in range(1, 13))  # --days by month name
 
 
-def month_days(name: str, split: Literal["train", "test"]) -> list[dt.date] | None:
-    """The days of ``split`` in the month ``name`` (``november``: its 30 training days; empty
-    where the month is the other split's), or None where ``name`` is not a month's name."""
-    month = name.strip().lower()
-    if month not in MONTHS:
-        return None
-    return [d for d in days_of_split(split) if d.month == MONTHS.index(month) + 1]
+def parse_days(text: str, split: str) -> list[dt.date]:
+    """``--days`` of the CLIs (``scripts/evaluate``, ``tsodso_env.warm``): a month's name
+    (``december``: its 31 test days; ``november`` … on the training split) or comma-separated
+    days YYYY-MM-DD, all of ``split`` (``all``: either); ProfileError naming the cause else.
+
+    The test split is where methods are reported; the training split is where a policy, a seed
+    or a setting may be chosen. A day of the other split is refused."""
+    splits = ("train", "test") if split == "all" else (split,)
+    pool = sorted(d for s in splits for d in days_of_split(s))
+    month = text.strip().lower()
+    if month in MONTHS:
+        days = [d for d in pool if d.month == MONTHS.index(month) + 1]
+        if not days:
+            other = "test" if split == "train" else "train"
+            raise ProfileError(
+                f"{month} has no {split} days (it is in the {other} split: pass --split {other})"
+            )
+        return days
+    allowed = set(pool)
+    out = []
+    for tok in text.split(","):
+        try:
+            day = dt.date.fromisoformat(tok.strip())
+        except ValueError:
+            raise ProfileError(f"day {tok!r} is not YYYY-MM-DD (or use --days december)") from None
+        if day not in allowed:
+            raise ProfileError(
+                f"{day} is not a test day: evaluation runs on December 2016 only (training "
+                "days are January-November: choose among policies on them with --split train)"
+                if split == "test"
+                else f"{day} is not a training day: --split train takes January-November 2016"
+            )
+        out.append(day)
+    return list(dict.fromkeys(out))
 
 
 def default_bus_types(

@@ -31,7 +31,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from dso_node.profiles import month_days
+from dso_node.profiles import parse_days
 from tso_node.schedules import DayAheadProvider, DayInfeasibleError
 from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import EnvConfigError, TsoDsoEvEnv
@@ -130,26 +130,6 @@ def warm(
     }
 
 
-def parse_days(text: str, split: str) -> set[dt.date]:
-    """``--days``: a month's name (its days of ``split``; both splits' under ``all``) or
-    comma-separated days YYYY-MM-DD; ValueError naming the day that is neither."""
-    month = [month_days(text, s) for s in (("train", "test") if split == "all" else (split,))]
-    if month[0] is not None:
-        days = {d for m in month for d in m or ()}
-        if not days:
-            raise ValueError(f"--days: {text} has no {split} days (pass the other --split)")
-        return days
-    out = set()
-    for tok in text.split(","):
-        try:
-            out.add(dt.date.fromisoformat(tok.strip()))
-        except ValueError:
-            raise ValueError(
-                f"--days: {tok.strip()!r} is neither a day YYYY-MM-DD nor a month's name"
-            ) from None
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tsodso_env.warm", description=__doc__)
     p.add_argument("--scenario", required=True, help="scenario YAML whose fleet is cached")
@@ -167,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         overrides = dict(parse_override(s) for s in args.set)
         scenario = load_scenario(Path(args.scenario), overrides)
-        only = parse_days(args.days, args.split) if args.days else None
+        only = set(parse_days(args.days, args.split)) if args.days else None
         out = warm(scenario, args.split, args.jobs, not args.no_progress, only, args.cache_dir)
     except (ScenarioError, EnvConfigError, ValueError) as exc:
         print(f"tsodso_env.warm: error: {exc}", file=sys.stderr)

@@ -60,7 +60,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from dso_node.profiles import days_of_split, month_days
+from dso_node.profiles import ProfileError, parse_days
 from ev_agents.checkpoint import PolicyFileError, load_any_policy
 from ev_agents.network import DayNoise
 from ev_agents.observation import unknown_features
@@ -475,38 +475,12 @@ def evaluate_day(
 
 
 def parse_eval_days(text: str, split: str = "test") -> list[dt.date]:
-    """Days of ``split``: a month's name (``december``: the 31 test days; ``november`` … on the
-    training split) or comma-separated days YYYY-MM-DD.
-
-    The test split is where methods are reported; the training split (``--split train``) is
-    where a policy, a seed or a setting may be chosen. A day of the other split is refused."""
-    pool = days_of_split(split)
-    month, days = text.strip().lower(), month_days(text, split)
-    if days is not None:
-        if not days:
-            other = "test" if split == "train" else "train"
-            raise EvaluationError(
-                f"{month} has no {split} days (it is in the {other} split: pass --split {other})"
-            )
-        return days
-    allowed = set(pool)
-    out = []
-    for tok in text.split(","):
-        try:
-            day = dt.date.fromisoformat(tok.strip())
-        except ValueError:
-            raise EvaluationError(
-                f"day {tok!r} is not YYYY-MM-DD (or use --days december)"
-            ) from None
-        if day not in allowed:
-            raise EvaluationError(
-                f"{day} is not a test day: evaluation runs on December 2016 only (training "
-                "days are January-November: choose among policies on them with --split train)"
-                if split == "test"
-                else f"{day} is not a training day: --split train takes January-November 2016"
-            )
-        out.append(day)
-    return list(dict.fromkeys(out))
+    """Days of ``split`` (``dso_node.profiles.parse_days``: a month's name or YYYY-MM-DD,...);
+    EvaluationError naming the cause else."""
+    try:
+        return parse_days(text, split)
+    except ProfileError as exc:
+        raise EvaluationError(str(exc)) from None
 
 
 def summarise(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
