@@ -1,7 +1,8 @@
 """November's choice of noise.sh and grid.sh: the method with the highest November total over
 500 and 700 EVs, from OUT/november-<n>ev/summary.json, written to OUT/november.json.
 
-    python3 reports/learning-69bus/choose.py OUT
+    python3 reports/learning-69bus/choose.py OUT          # choose, write november.json
+    python3 reports/learning-69bus/choose.py OUT --show   # print the choice written there
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ def main(out: Path) -> str:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        sys.exit("usage: python3 reports/learning-69bus/choose.py OUT")
-    print(f"November's choice: {main(Path(sys.argv[1]))}", file=sys.stderr)
+    if len(sys.argv) not in (2, 3) or sys.argv[2:] not in ([], ["--show"]):
+        sys.exit("usage: python3 reports/learning-69bus/choose.py OUT [--show]")
+    if sys.argv[2:]:
+        print(json.loads((Path(sys.argv[1]) / "november.json").read_text())["choice"])
+    else:
+        print(f"November's choice: {main(Path(sys.argv[1]))}", file=sys.stderr)

@@ -45,8 +45,7 @@ for step in "${steps[@]}"; do
       m=$START,$START@sample:0:0.75,$MORE,$MORE@sample:0:0.75,$GRID,$GRID@sample:0:0.75
       reports/learning-69bus/november.sh "$m" "$OUT" ;;
     december)
-      best=$(python3 -c "import json; print(json.load(open('$OUT/november.json'))['choice'])")
-      reports/learning-69bus/december.sh "$best" "$OUT" ;;
+      reports/learning-69bus/december.sh "$(python3 reports/learning-69bus/choose.py "$OUT" --show)" "$OUT" ;;
     *) echo "grid.sh: unknown step '$step' (train november december)" >&2; exit 2 ;;
   esac
 done

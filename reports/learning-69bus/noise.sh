@@ -31,8 +31,7 @@ for step in "${steps[@]}"; do
     november)
       reports/learning-69bus/november.sh "${specs%,}" "$OUT" ;;
     december)
-      best=$(python3 -c "import json; print(json.load(open('$OUT/november.json'))['choice'])")
-      reports/learning-69bus/december.sh "$best" "$OUT" ;;
+      reports/learning-69bus/december.sh "$(python3 reports/learning-69bus/choose.py "$OUT" --show)" "$OUT" ;;
     *) echo "noise.sh: unknown step '$step' (warm november december)" >&2; exit 2 ;;
   esac
 done
