@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch.func import functional_call, stack_module_state
 
-from ev_agents.checkpoint import PolicyFileError, load_policy
+from ev_agents.checkpoint import load_policy
 from ev_agents.network import ActorCritic, PolicyStep, raw_to_env_actions, widen_policy
 from ev_agents.observation import check_obs
 
@@ -176,7 +176,7 @@ def load_init_policy(cfg: TrainConfig, obs_layout: Sequence[str]) -> ActorCritic
         start = load_policy(cfg.init_policy)
         if start.obs_layout != tuple(obs_layout):
             start = widen_policy(start, obs_layout)
-    except (PolicyFileError, ValueError) as exc:
+    except ValueError as exc:  # PolicyFileError is one; so is widen_layout's refusal
         raise ValueError(
             f"train.init_policy: {exc}; pass a policy of this run's ev.observation (or of a "
             "layout it extends) or set train.init_policy to '' for the seeded init"
