@@ -10,8 +10,9 @@
 # TRAIN=wednesdays (default) or winter (every day of January and February, whose loads are
 # December's: warm them with python -m tsodso_env.warm --scenario $SCENARIO --split train
 # --days ...); OBS (default the start's layout) trains on another ev.observation, one that
-# extends the start's (grid for a base start: the start widened, train.init_policy); TAG names
-# the variant in the folders (default none).
+# extends the start's (grid for a base start: the start widened, train.init_policy); NOISE
+# (default 1) is train.action_noise_scale, the std's factor while training; TAG names the
+# variant in the folders (default none).
 #   (default 300 iterations; steps: train november december diagnostics; default the first three)
 # train: the runs (SEEDS, default "0") into runs/learning-69bus-finetune-lr$LR/, their final
 #   policies kept in finetune-lr$LR/policies/;
@@ -43,8 +44,9 @@ RUNS=runs/learning-69bus-finetune-lr$LR$TAG
 OUT=reports/learning-69bus/finetune-lr$LR$TAG
 START=$OUT/november/shipped  # the start policy's November (named for the default start)
 [ -n "${INIT:-}" ] && START=$OUT/november/start
-OBS_SET=()
-[ -n "${OBS:-}" ] && OBS_SET=(--set "ev.observation=$OBS")
+EXTRA_SET=()
+[ -n "${OBS:-}" ] && EXTRA_SET=(--set "ev.observation=$OBS")
+[ -n "${NOISE:-}" ] && EXTRA_SET+=(--set "train.action_noise_scale=$NOISE")
 REF=reports/learning-69bus/december-seed0  # + -<n>ev: the policies' and the oracle's days
 case "${TRAIN:-wednesdays}" in
   wednesdays) DAYS=$(python3 -c "import datetime as d; s=d.date(2016,1,6); print(' '.join(str(s+d.timedelta(weeks=k)) for k in range(48)))") ;;
@@ -77,7 +79,7 @@ for step in "${steps[@]}"; do
           # shellcheck disable=SC2086
           ./scripts/train --scenario "$SCENARIO" --algo la-dppo --episodes "$ITER" --seed "$seed" \
             --days $DAYS --warm-only --out-dir "$RUNS" --no-progress \
-            --set "train.init_policy=$SHIPPED" --set "train.actor_lr=$LR" "${OBS_SET[@]}" \
+            --set "train.init_policy=$SHIPPED" --set "train.actor_lr=$LR" "${EXTRA_SET[@]}" \
             > "$RUNS/log-seed$seed.txt" 2>&1
         fi
       done

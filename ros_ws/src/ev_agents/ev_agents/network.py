@@ -232,6 +232,12 @@ class ActorCritic(nn.Module):
     Hidden activations are Tanh (the paper names none; Tanh is the usual PPO choice). Weights are
     orthogonally initialised from a seeded ``torch.Generator`` (gain √2 hidden, 0.01 actor heads,
     1 critic head).
+
+    ``std_scale`` (``train.action_noise_scale``, 1 by default) multiplies the std everywhere the
+    module computes it: a run that sets it samples, scores and measures the KL of the narrower
+    Gaussian N(mean, (scale·std)²) alike, so its PPO ratio stays exact. It is the training run's,
+    not the file's: ``save_policy`` keeps the network's own std, which a host or
+    ``scripts/evaluate POLICY@sample:SEED:SCALE`` scales at acting time.
     """
 
     def __init__(
@@ -240,8 +246,12 @@ class ActorCritic(nn.Module):
         hidden_sizes: Sequence[int] = HIDDEN_SIZES,
         seed: int = 0,
         min_std: float = MIN_STD,
+        std_scale: float = 1.0,
     ) -> None:
         super().__init__()
+        if not 0.0 < std_scale <= 1.0:
+            raise ValueError(f"std_scale must be in (0, 1] (1: the network's std), got {std_scale}")
+        self.std_scale = float(std_scale)
         self.obs_layout = tuple(obs_layout)
         self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
         self.min_std = float(min_std)
@@ -282,6 +292,8 @@ class ActorCritic(nn.Module):
         """(z, std) with mean = Tanh(z): z is what the training loss keeps off saturation."""
         h = self.actor_body(self.obs_norm(obs))
         std = batch_invariant_softplus(self.std_head(h)) + self.min_std
+        if self.std_scale != 1.0:  # leaves scale-1 runs' arithmetic as it was, bit for bit
+            std = std * self.std_scale
         return self.mean_head(h), std
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:

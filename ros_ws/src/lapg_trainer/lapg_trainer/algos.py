@@ -197,7 +197,13 @@ def initial_policy(
 ) -> ActorCritic:
     """θ⁰, φ⁰ and the observation norm: the seeded init, or ``start``'s (``load_init_policy``:
     the file of ``cfg.init_policy``, loaded once by the caller however many networks it builds)."""
-    policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=seed, min_std=cfg.min_std)
+    policy = ActorCritic(
+        obs_layout,
+        cfg.hidden_sizes,
+        seed=seed,
+        min_std=cfg.min_std,
+        std_scale=cfg.action_noise_scale,
+    )
     if start is not None:
         policy.load_state_dict(start.state_dict(), strict=True)
     return policy
@@ -515,7 +521,7 @@ class IndependentLearner:
         """Agent i's own policy as an ``ActorCritic`` (for evaluation or ``save_policy``)."""
         pol = ActorCritic(
             self.model.obs_layout, self.model.hidden_sizes, min_std=self.model.min_std
-        )
+        )  # the network's own std (std_scale 1), as save_policy keeps it
         with torch.no_grad():
             for name, p in pol.named_parameters():
                 p.copy_(self.params[name][i])

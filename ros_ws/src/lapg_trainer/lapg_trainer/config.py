@@ -63,6 +63,15 @@ class TrainConfig:
         min=1e-6,
         max=0.49,
     )
+    action_noise_scale: float = setting(
+        1.0,
+        "multiplies the policy's std while training (ActorCritic.std_scale): rollouts sample "
+        "u = mean + scale·std·ε and the loss, ratio and KL use that Gaussian. Below 1 the fleet "
+        "trains closer to how it acts at its mean (issue 21 §4). The saved policy keeps the "
+        "network's std; act as trained with scripts/evaluate POLICY@sample:SEED:SCALE",
+        min=1e-3,
+        max=1.0,
+    )
     init_policy: str = setting(
         "",
         "a policy file (save_policy) to start from: its actor, critic and observation norm "

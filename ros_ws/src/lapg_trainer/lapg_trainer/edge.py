@@ -88,7 +88,13 @@ class EdgeLearner:
         self.cfg = cfg
         self.index = torch.as_tensor(np.asarray(fleet_index, dtype=np.int64))
         self.n_fleet = int(n_fleet)
-        self.policy = ActorCritic(obs_layout, cfg.hidden_sizes, seed=0, min_std=cfg.min_std)
+        self.policy = ActorCritic(
+            obs_layout,
+            cfg.hidden_sizes,
+            seed=0,
+            min_std=cfg.min_std,
+            std_scale=cfg.action_noise_scale,  # samples as the trainer's θ^k does
+        )
         self.params = dict(self.policy.named_parameters())
         self.layout = FlatLayout.of(self.policy)
         self.agents = LapgAgents(len(self.index), self.layout, cfg.lapg(), groups)
