@@ -11,6 +11,7 @@ from ev_agents.observation import (
     GRID_FEATURES,
     OBS_BOUNDS,
     OBSERVATIONS,
+    RANK_FEATURES,
     WINDOW_FEATURES,
     day_ahead_features,
     layout_of,
@@ -82,12 +83,30 @@ def test_prices_beyond_the_window_or_the_horizon_change_nothing() -> None:
     assert c["window_lmp_t_min_gbp_per_kwh"][1] == -5.0 and c["hours_to_lmp_t_min"][1] == 1.25
 
 
+@pytest.mark.parametrize("tick", [0, 37, 95])
+def test_rank_features_count_the_windows_cheaper_and_dearer_hours(tick: int) -> None:
+    rng = np.random.default_rng(10 + tick)
+    n, n_ticks = 40, TICKS_PER_DAY
+    lam_t = np.round(rng.normal(0.05, 0.03, n_ticks), 2)  # rounded: ties with the present too
+    ttd = rng.integers(1, 60, n).astype(float)
+    ttd[::7] = np.inf
+    conn = rng.random(n) < 0.7
+    got = day_ahead_features(tick, n_ticks, ttd, conn.astype(float), lam_t, lam_t)
+    for i in range(n):
+        k = int(min(max(ttd[i], 1), n_ticks - tick)) if np.isfinite(ttd[i]) else 1
+        w = lam_t[tick : tick + k]
+        want = (np.sum(w < w[0]) * TICK_H, np.sum(w > w[0]) * TICK_H) if conn[i] else (0.0, 0.0)
+        assert (got["window_hours_cheaper"][i], got["window_hours_dearer"][i]) == want
+    assert (got["window_hours_cheaper"] + got["window_hours_dearer"] < n_ticks * TICK_H).all()
+
+
 def test_the_layouts_grow_step_by_step_and_bad_names_are_refused() -> None:
     names = list(OBSERVATIONS)
-    assert names == ["paper", "base", "time", "price", "window", "grid"]
-    for a, b in itertools.pairwise(names[:-1]):
+    assert names == ["paper", "base", "time", "price", "window", "grid", "rank"]
+    for a, b in itertools.pairwise(names[:-2]):
         assert OBSERVATIONS[b][: len(OBSERVATIONS[a])] == OBSERVATIONS[a]
     assert OBSERVATIONS["grid"] == OBSERVATIONS["base"] + GRID_FEATURES  # beside the steps
+    assert OBSERVATIONS["rank"] == OBSERVATIONS["price"] + RANK_FEATURES
     assert all(k in OBS_BOUNDS for layout in OBSERVATIONS.values() for k in layout)
     with pytest.raises(ValueError, match="use one of"):
         layout_of("everything")

@@ -318,6 +318,7 @@ def test_unwritable_cache_keeps_the_schedule(scenario: dict, tmp_path: Path, cap
         ("priced", "declared", "base"),
         ("firm", "declared", "base"),
         ("priced", "declared", "window"),
+        ("priced", "declared", "rank"),
         ("priced", "declared", "grid"),
     ],
 )

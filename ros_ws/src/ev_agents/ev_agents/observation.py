@@ -17,6 +17,11 @@ real time from the day-ahead schedule and the EV's own declaration, none from th
   for a home EV the end of the day), cut at the day's horizon: mean, min and max of λ^T and the
   hours from now to its min (the cheapest energy), mean and max of λFR and the hours to its
   max. 0 for an EV not plugged in; with no deadline pending the window is this tick.
+* ``window_hours_cheaper``/``_dearer`` (``ev.observation: rank``): the hours of that window whose
+  λ^T is below (above) this tick's. An EV that must still charge h hours before it leaves buys
+  at the cheapest hours if it charges now exactly when fewer than h cheaper hours remain, and
+  sells when dearer hours are few: the present price's rank in the window, which the window's
+  mean, min and max leave to be inferred (issue 21 §2: the energy gap to the oracle).
 
 Grid extras (``ev.observation: grid``): the feeder's state the DSO publishes on
 /dso/grid_state, settled at tick t − 1 as λP and λQ are (:func:`grid_features`):
@@ -66,9 +71,11 @@ WINDOW_FEATURES: tuple[str, ...] = (
     "window_fr_price_max_gbp_per_kw_h",
     "hours_to_fr_price_max",
 )
+RANK_FEATURES: tuple[str, ...] = ("window_hours_cheaper", "window_hours_dearer")
 GRID_FEATURES: tuple[str, ...] = ("bus_voltage_pu", "feeder_voltage_min_pu")
 #: ``ev.observation`` → layout: the ablation's steps, each adding to the one before; ``grid``
-#: adds the feeder's voltages to ``base``
+#: adds the feeder's voltages to ``base``, ``rank`` the present λ^T's rank in the window to
+#: ``price``
 OBSERVATIONS: dict[str, tuple[str, ...]] = {
     "paper": PAPER_OBS_LAYOUT,
     "base": OBS_LAYOUT,
@@ -76,6 +83,7 @@ OBSERVATIONS: dict[str, tuple[str, ...]] = {
     "price": OBS_LAYOUT + TIME_FEATURES + ("lmp_t_gbp_per_kwh",),
     "window": OBS_LAYOUT + TIME_FEATURES + ("lmp_t_gbp_per_kwh",) + WINDOW_FEATURES,
     "grid": OBS_LAYOUT + GRID_FEATURES,
+    "rank": OBS_LAYOUT + TIME_FEATURES + ("lmp_t_gbp_per_kwh",) + RANK_FEATURES,
 }
 #: (mean, variance) a new feature's observation norm starts from when a trained policy is
 #: widened to a layout with it (``ev_agents.network.widen_policy``): the voltages' ±0.05 pu
@@ -105,10 +113,14 @@ OBS_BOUNDS: dict[str, tuple[float, float]] = {
     "window_fr_price_mean_gbp_per_kw_h": (-np.inf, np.inf),
     "window_fr_price_max_gbp_per_kw_h": (-np.inf, np.inf),
     "hours_to_fr_price_max": (0.0, TICKS_PER_DAY * TICK_H),
+    "window_hours_cheaper": (0.0, TICKS_PER_DAY * TICK_H),
+    "window_hours_dearer": (0.0, TICKS_PER_DAY * TICK_H),
     "bus_voltage_pu": (0.0, np.inf),
     "feeder_voltage_min_pu": (0.0, np.inf),
 }
-DAY_AHEAD_FEATURES = frozenset((*TIME_FEATURES, "lmp_t_gbp_per_kwh", *WINDOW_FEATURES))
+DAY_AHEAD_FEATURES = frozenset(
+    (*TIME_FEATURES, "lmp_t_gbp_per_kwh", *WINDOW_FEATURES, *RANK_FEATURES)
+)
 
 
 def unknown_features(layout: Sequence[str]) -> list[str]:
@@ -171,7 +183,7 @@ def day_ahead_features(
     n = connected.shape[0]
     if tick >= n_ticks:  # the terminal observation: nothing lies ahead
         out["lmp_t_gbp_per_kwh"] = 0.0
-        out.update({k: np.zeros(n) for k in WINDOW_FEATURES})
+        out.update({k: np.zeros(n) for k in (*WINDOW_FEATURES, *RANK_FEATURES)})
         return out
     lam_t = np.asarray(lmp_t_gbp_per_kwh, dtype=float)[tick:n_ticks]
     lam_fr = np.asarray(fr_price_gbp_per_kw_h, dtype=float)[tick:n_ticks]
@@ -192,6 +204,10 @@ def day_ahead_features(
     f_mean, _, f_max, _, f_argmax = summary(lam_fr)
     vals = (t_mean, t_min, t_max, t_argmin, f_mean, f_max, f_argmax)
     out.update({k_: np.where(live, v, 0.0) for k_, v in zip(WINDOW_FEATURES, vals, strict=True)})
+    cheaper = (on & (lam_t[None, :] < lam_t[0])).sum(1) * TICK_H
+    dearer = (on & (lam_t[None, :] > lam_t[0])).sum(1) * TICK_H
+    ranks = zip(RANK_FEATURES, (cheaper, dearer), strict=True)
+    out.update({k_: np.where(live, v, 0.0) for k_, v in ranks})
     return out
 
 

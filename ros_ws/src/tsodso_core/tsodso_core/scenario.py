@@ -103,10 +103,11 @@ SCHEMA: dict[str, Field] = {
             "to departure, energy needed), time (base and the time of day), price (time and the "
             "day-ahead λT of the tick), window (price and λT, λFR summaries over the EV's "
             "declared remaining window), grid (base and the voltages settled last tick at the "
-            "EV's bus and the feeder's lowest). A trained policy keeps its own: hosts and "
-            "evaluations observe what its file names",
+            "EV's bus and the feeder's lowest), rank (price and the hours of the declared "
+            "remaining window whose λT is below and above this tick's). A trained policy keeps "
+            "its own: hosts and evaluations observe what its file names",
             default="base",
-            choices=("paper", "base", "time", "price", "window", "grid"),
+            choices=("paper", "base", "time", "price", "window", "grid", "rank"),
         ),
         action_seed=Field(
             (int, type(None)),
