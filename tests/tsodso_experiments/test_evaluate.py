@@ -20,6 +20,7 @@ from lapg_trainer.config import TrainConfig
 from lapg_trainer.train import Trainer, make_env
 from lapg_trainer.train import main as train_main
 from tso_node.schedules import DayAheadProvider
+from tsodso_core.runfolder import FolderLock
 from tsodso_core.scenario import load_scenario
 from tsodso_experiments import report
 from tsodso_experiments.evaluate import (
@@ -274,6 +275,24 @@ def test_an_evaluation_cut_off_before_its_first_day_resumes(tmp_path: Path, prov
     assert main(argv, provider=provider) == 0
     with (out / "evaluation.csv").open() as fh:
         assert [r["day"] for r in csv.DictReader(fh)] == [DAY]
+
+
+def test_a_folder_another_evaluation_writes_is_refused(tmp_path: Path, provider, capsys) -> None:
+    """Two evaluations into one --out at once would both write the days it lacks: the second is
+    one error, and the first's rows stay as they were; once the first is done it resumes."""
+    out = tmp_path / "eval"
+    assert _evaluate(out, provider, "rule:uncoordinated") == 0
+    before = (out / "evaluation.csv").read_text()
+    argv = ["--scenario", str(SCENARIO), *SET_ARGS, "--policy", "rule:uncoordinated"]
+    argv += ["--days", f"{DAY},2016-12-04", "--out", str(out), "--no-progress", "--resume"]
+    with FolderLock(out):  # as the other scripts/evaluate holds it while it runs
+        assert main(argv, provider=provider) == 2
+        assert (out / "evaluation.csv").read_text() == before
+    err = capsys.readouterr().err
+    assert "another scripts/evaluate" in err and "--resume" in err and err.count("\n") == 1
+    assert main(argv, provider=provider) == 0
+    assert (out / "evaluation.csv").read_text().count("\n") == 3
+    assert list(out.glob(".*")) == []  # no lock file left behind
 
 
 def test_december_is_all_31_test_days() -> None:

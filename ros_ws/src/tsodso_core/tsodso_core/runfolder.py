@@ -99,6 +99,37 @@ def keep_csv_rows(
     atomic_write_bytes(target, buf.getvalue().encode())
 
 
+class FolderBusyError(RuntimeError):
+    """Another process holds the folder's lock (:class:`FolderLock`)."""
+
+
+class FolderLock:
+    """An exclusive, non-blocking ``flock`` on a folder itself (no lock file is left behind):
+    one writer at a time for a folder that a later run appends to (``scripts/evaluate --out``),
+    where two at once would each write the days the other lacks. Released on ``release`` or
+    when the process ends, however it ends."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._fd = os.open(self.path, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(self._fd)
+            raise FolderBusyError(f"{self.path} is being written by another process") from None
+
+    def release(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)  # closing the descriptor drops its flock
+            self._fd = -1
+
+    def __enter__(self) -> FolderLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
 class CsvAppender:
     """Append rows to a CSV with a fixed header, safely from several processes.
 

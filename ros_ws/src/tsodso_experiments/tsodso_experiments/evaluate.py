@@ -75,7 +75,7 @@ from tsodso_baselines.group_split import GroupSplit, split_groups
 from tsodso_baselines.mpc import AdmmMpc
 from tsodso_baselines.oracle import ev_day_of, follow_actions, grid_day_of, solve_centralised
 from tsodso_baselines.scenarios import reduced_cases, reduced_day_scenarios
-from tsodso_core.runfolder import CsvAppender, write_json
+from tsodso_core.runfolder import CsvAppender, FolderBusyError, FolderLock, write_json
 from tsodso_core.scenario import ScenarioError, load_scenario, parse_override
 from tsodso_env.env import TsoDsoEvEnv, VectorEnvCore
 
@@ -586,9 +586,30 @@ def run(args: argparse.Namespace, provider: DayAheadProvider | None = None) -> d
             f"{out / 'evaluation.csv'} exists: pass another --out, or --resume to go on with "
             "the days it lacks (nothing is overwritten)"
         )
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        lock = FolderLock(out)
+    except FolderBusyError as exc:
+        raise EvaluationError(
+            f"{exc} (another scripts/evaluate): wait for it to finish, then --resume, or pass "
+            "another --out (two at once would both write the days the folder lacks)"
+        ) from None
+    with lock:
+        return _run_locked(args, scenario, env, methods, days, out)
+
+
+def _run_locked(
+    args: argparse.Namespace,
+    scenario: dict[str, Any],
+    env: TsoDsoEvEnv,
+    methods: list[Method],
+    days: list[dt.date],
+    out: Path,
+) -> dict[str, Any]:
+    """``run``'s days and files, with ``out`` locked (nothing else writes it meanwhile)."""
+    split = args.split
     rows = _resume(out) if args.resume else []
     done = {(r["method"], r["day"]) for r in rows}
-    out.mkdir(parents=True, exist_ok=True)
     eval_csv = CsvAppender(out / "evaluation.csv", COLUMNS)
     freq_csv = CsvAppender(out / "frequency.csv", FREQ_COLUMNS)
     bar = tqdm(total=len(methods) * len(days), disable=args.no_progress, file=sys.stderr)
