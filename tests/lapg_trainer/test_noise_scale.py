@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from ev_agents.checkpoint import flatten_parameters
 from ev_agents.network import ActorCritic
 from ev_agents.observation import OBS_LAYOUT
 from lapg_trainer.algos import SharedLearner, shared_log_prob
@@ -28,10 +29,8 @@ def test_the_rollout_samples_and_scores_the_scaled_gaussian() -> None:
     obs = _obs()
     one = SharedLearner(OBS_LAYOUT, IDS, GROUPS, TrainConfig(seed=0))
     half = SharedLearner(OBS_LAYOUT, IDS, GROUPS, TrainConfig(seed=0, action_noise_scale=0.5))
-    assert torch.equal(  # the same θ⁰: the scale is not a weight
-        torch.cat([p.flatten() for p in one.policy.parameters()]),
-        torch.cat([p.flatten() for p in half.policy.parameters()]),
-    )
+    # the same θ⁰: the scale is not a weight
+    np.testing.assert_array_equal(flatten_parameters(one.policy), flatten_parameters(half.policy))
     one.begin_iteration(0)
     half.begin_iteration(0)
     a, b = one.act(obs), half.act(obs)
@@ -68,8 +67,8 @@ def test_a_learning_host_samples_as_the_offline_trainer() -> None:
     rows = list(range(N))  # one host of the whole fleet: the same batch, so bit for bit
     host = EdgeLearner(OBS_LAYOUT, cfg, rows, N, GROUPS[rows])
     on = offline.policy.obs_norm
-    flat = torch.cat([p.detach().flatten() for p in offline.policy.parameters()]).numpy()
-    host.begin(0, "2016-03-02", 0, flat, (on.mean.tolist(), on.var.tolist(), float(on.count)), 0.0)
+    norm = (on.mean.tolist(), on.var.tolist(), float(on.count))
+    host.begin(0, "2016-03-02", 0, flatten_parameters(offline.policy), norm, 0.0)  # as broadcast
     offline.begin_iteration(0)
     obs = _obs(7)
     a = offline.act(obs)
